@@ -1,0 +1,277 @@
+r"""The inertia-weighted redundancy-resolution torque law of the seed, for any real k.
+
+The law minimises :math:`\tfrac12 \|\tau - \tau_0\|^2_{M^{-k}}` subject to the task
+acceleration constraint :math:`J \ddot q = \ddot r - \dot J \dot q`:
+
+.. math::
+
+    \tau = M J^{\#} (\ddot r - \dot J \dot q + J M^{-1} n)
+           + M (I - J^{\#} J) M^{-1} \tau_0,
+    \qquad J^{\#} = M^{k-2} J^T (J M^{k-2} J^T)^{-1},
+
+with :math:`n = c` (:math:`+\, g` with gravity), the null-space damping
+:math:`\tau_0 = -M \hat K_D \dot q` and the task PD
+
+.. math::
+
+    \ddot r = \ddot r_d + K_D (\dot r_d - \dot r) + K_P (r_d - r), \qquad \dot r = J \dot q.
+
+Then :math:`\ddot q = M^{-1}(\tau - n)` satisfies :math:`J \ddot q = \ddot r - \dot J \dot q`
+exactly, and the damping term only moves the arm in the null space of J.
+
+:math:`M^{k-2}` comes from the symmetric eigendecomposition :math:`M = U \Lambda U^T`.
+Two evaluations of :math:`J^{\#}`:
+
+``literal``
+    the seed's formula as written: form :math:`W = U \Lambda^{k-2} U^T`, the product
+    :math:`G = J W J^T` and its inverse. Accurate while :math:`\kappa(G) \ll 1/\epsilon`.
+
+``robust`` (default)
+    in the eigenbasis, with :math:`D = (\Lambda/\lambda_{ref})^{(k-2)/2}` scaled so that
+    :math:`\max D = 1` (no overflow for any k), :math:`A = J U D` gives
+    :math:`G \propto A A^T` and :math:`J^{\#} = U D A^{+}`. :math:`A^{+}` comes from a
+    Householder QR of the row-graded :math:`A^T` (rows sorted by decreasing D, the order in
+    which QR is accurate for graded matrices) and an SVD of the small triangular factor,
+    never forming :math:`G`. Its error grows like :math:`\kappa(A) = \sqrt{\kappa(G)}`
+    instead of :math:`\kappa(G)`.
+
+An optional damped-least-squares regularisation (threshold :math:`\varepsilon` on
+:math:`\sigma_{min}/\sigma_{max}` of A, off by default) replaces :math:`1/\sigma` by
+:math:`\sigma / (\sigma^2 + \lambda^2)` with
+:math:`\lambda^2 = \varepsilon^2 \sigma_{max}^2 (1 - (\sigma/(\varepsilon\sigma_{max}))^2)`
+for the small singular values; then :math:`J\ddot q` no longer equals the command exactly.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.linalg import lapack
+
+from redres_core.errors import LawError
+from redres_core.model import FloatArray, Robot, Terms
+
+PINV_METHODS = ("robust", "literal")
+
+
+@dataclass
+class LawConfig:
+    """Gains and switches of the law.
+
+    Attributes:
+        k: weighting exponent [-] (any real).
+        kp: task proportional gains, diagonal of K_P [1/s^2].
+        kd: task derivative gains, diagonal of K_D [1/s].
+        kd_null: null-space damping gains, diagonal of K^_D [1/s].
+        damping: apply tau0 = -M K^_D v.
+        pinv: ``"robust"`` or ``"literal"`` evaluation of J#.
+        regularization: DLS threshold on sigma_min/sigma_max of A (0 = off) [-].
+    """
+
+    k: float = 2.0
+    kp: FloatArray | None = None
+    kd: FloatArray | None = None
+    kd_null: FloatArray | None = None
+    damping: bool = True
+    pinv: str = "robust"
+    regularization: float = 0.0
+
+    def __post_init__(self) -> None:
+        self.kp = np.asarray([400.0, 400.0] if self.kp is None else self.kp, dtype=float)
+        self.kd = np.asarray([40.0, 40.0] if self.kd is None else self.kd, dtype=float)
+        self.kd_null = np.asarray([40.0, 40.0, 40.0] if self.kd_null is None
+                                  else self.kd_null, dtype=float)
+        if self.pinv not in PINV_METHODS:
+            raise LawError(f"pinv must be one of {PINV_METHODS}, got {self.pinv!r}")
+        if not math.isfinite(self.k):
+            raise LawError(f"k must be finite, got {self.k!r}")
+
+    @classmethod
+    def from_params(cls, params: Mapping[str, object]) -> LawConfig:
+        """Build from a flat scenario dict (see :mod:`redres_core.params`)."""
+        return cls(k=float(params["k"]),  # type: ignore[arg-type]
+                   kp=np.asarray(params["kp"], dtype=float),
+                   kd=np.asarray(params["kd"], dtype=float),
+                   kd_null=np.asarray(params["kd_null"], dtype=float),
+                   damping=bool(params["damping"]), pinv=str(params["pinv"]),
+                   regularization=float(params["regularization"]))  # type: ignore[arg-type]
+
+
+@dataclass
+class Reference:
+    """Desired task motion at one instant.
+
+    Attributes:
+        rd: r_d [m]; rd_dot: r'_d [m/s]; rd_ddot: r''_d [m/s^2].
+        s: path parameter [-]; sdot: its rate [1/s].
+    """
+
+    rd: FloatArray
+    rd_dot: FloatArray
+    rd_ddot: FloatArray
+    s: float = 0.0
+    sdot: float = 0.0
+
+
+@dataclass
+class LawOutput:
+    """Result of one evaluation of the law.
+
+    Attributes:
+        tau: joint torques [N m].
+        cond: 2-norm condition number of J M^(k-2) J^T [-].
+        rdd_cmd: commanded task acceleration r'' of the PD [m/s^2].
+        r: task position f(q) [m].
+        task_error: ||r_d - f(q)|| [m].
+        sigma_ratio: sigma_min / sigma_max of A = J U D [-] (sqrt of 1/cond).
+    """
+
+    tau: FloatArray
+    cond: float
+    rdd_cmd: FloatArray
+    r: FloatArray
+    task_error: float
+    sigma_ratio: float
+
+
+@dataclass
+class WeightedPinv:
+    """J# with its diagnostics: ``J_sharp`` (nv x ntask) and ``cond`` of J M^(k-2) J^T."""
+
+    J_sharp: FloatArray
+    cond: float
+    sigma_ratio: float
+
+
+def eig_sym(M: FloatArray) -> tuple[FloatArray, FloatArray]:  # noqa: N803
+    """Eigendecomposition M = U diag(w) U^T of a symmetric positive-definite matrix.
+
+    Raises:
+        LawError: LAPACK fails or M is not positive definite.
+    """
+    w, U, info = lapack.dsyevd(M)
+    if info != 0 or not w[0] > 0.0:
+        raise LawError(f"M is not symmetric positive definite (eigenvalues {w}, info {info})")
+    return w, U
+
+
+def matrix_power_sym(M: FloatArray, p: float) -> FloatArray:  # noqa: N803
+    r"""Real power :math:`M^p = U \Lambda^p U^T` of an SPD matrix by eigendecomposition."""
+    w, U = eig_sym(M)
+    return (U * w**p) @ U.T
+
+
+def weighted_pinv(J: FloatArray, M: FloatArray, k: float, *,  # noqa: N803
+                  method: str = "robust", regularization: float = 0.0,
+                  eig: tuple[FloatArray, FloatArray] | None = None) -> WeightedPinv:
+    r"""Weighted pseudoinverse :math:`J^{\#} = M^{k-2} J^T (J M^{k-2} J^T)^{-1}`.
+
+    Args:
+        J: task Jacobian (m x n), full row rank.
+        M: SPD inertia matrix (n x n).
+        k: weighting exponent.
+        method: ``"robust"`` or ``"literal"`` (see the module docstring).
+        regularization: DLS threshold (robust only; 0 = exact).
+        eig: precomputed :func:`eig_sym` of M.
+    """
+    w, U = eig_sym(M) if eig is None else eig
+    p = 0.5 * (k - 2.0)
+    logw = np.log(w)
+    ref = logw[-1] if p >= 0.0 else logw[0]
+    d = np.exp(p * (logw - ref))                      # max(d) == 1, no overflow
+    Bt = (J @ U).T * d[:, None]                         # A^T, n x m, rows graded by d
+    order = np.argsort(-d, kind="stable")
+    qr, tau, _, info = lapack.dgeqrf(Bt[order])
+    if info != 0:
+        raise LawError(f"QR of the weighted Jacobian failed (info {info})")
+    m = J.shape[0]
+    R = np.triu(qr[:m, :m])
+    Q, _, info = lapack.dorgqr(qr[:, :m], tau)
+    ur, s, vrt, info2 = lapack.dgesvd(R)
+    if info != 0 or info2 != 0:
+        raise LawError(f"SVD of the weighted Jacobian failed (info {info}, {info2})")
+    ratio = float(s[-1] / s[0]) if s[0] > 0.0 else 0.0
+    cond = 1.0 / ratio**2 if ratio > 0.0 else math.inf
+    if method == "literal":
+        W = (U * w ** (k - 2.0)) @ U.T
+        G = J @ W @ J.T
+        try:
+            J_sharp = W @ J.T @ np.linalg.inv(G)
+        except np.linalg.LinAlgError:
+            J_sharp = np.full((J.shape[1], m), np.nan)
+        return WeightedPinv(J_sharp, cond, ratio)
+    if method != "robust":
+        raise LawError(f"pinv must be one of {PINV_METHODS}, got {method!r}")
+    if regularization > 0.0 and ratio < regularization:
+        eps_s = regularization * s[0]
+        lam2 = np.where(s < eps_s, eps_s**2 - s**2, 0.0)
+        inv_s = s / (s**2 + lam2)
+    else:
+        inv_s = 1.0 / s
+    # A = Bt^T = (P^T Q R)^T,  R = ur diag(s) vr^T  =>  A^+ = P^T Q ur diag(1/s) vr^T
+    Ap = np.empty_like(Bt)
+    Ap[order] = (Q @ ur * inv_s) @ vrt
+    J_sharp = (U * d) @ Ap
+    return WeightedPinv(J_sharp, cond, ratio)
+
+
+def compute_torque(terms: Terms, v: FloatArray, ref: Reference,
+                   cfg: LawConfig) -> LawOutput:
+    r"""Evaluate the law at one state from precomputed model terms.
+
+    .. math::
+
+        \tau = M \big( y + J^{\#} (b - J y) \big), \quad
+        b = \ddot r - \dot J \dot q + J M^{-1} n, \quad
+        y = M^{-1}\tau_0 = -\hat K_D \dot q \ (\text{or } 0)
+
+    which is the seed's law rearranged: :math:`M J^{\#} b + M (I - J^{\#}J) y`.
+
+    Args:
+        terms: :meth:`Robot.terms` at (q, v).
+        v: joint velocities [rad/s].
+        ref: the desired task motion at this instant.
+        cfg: gains and switches.
+    """
+    M, J = terms.M, terms.J  # noqa: N806
+    eig = eig_sym(M)
+    w, U = eig  # noqa: N806
+    pinv = weighted_pinv(J, M, cfg.k, method=cfg.pinv, regularization=cfg.regularization,
+                         eig=eig)
+    err = ref.rd - terms.r
+    rdd_cmd = ref.rd_ddot + cfg.kd * (ref.rd_dot - J @ v) + cfg.kp * err
+    minv_n = U @ ((U.T @ terms.nle) / w)
+    b = rdd_cmd - terms.dJv + J @ minv_n
+    if cfg.damping:
+        y = -cfg.kd_null * v
+        acc = y + pinv.J_sharp @ (b - J @ y)
+    else:
+        acc = pinv.J_sharp @ b
+    tau = M @ acc
+    return LawOutput(tau=tau, cond=pinv.cond, rdd_cmd=rdd_cmd, r=terms.r,
+                     task_error=float(math.sqrt(err @ err)), sigma_ratio=pinv.sigma_ratio)
+
+
+class Controller:
+    """The law bound to a robot: ``step(q, v, ref) -> LawOutput``.
+
+    ``cfg`` may be replaced between steps (runtime retuning); the robot owns its own
+    ``pin.Data``.
+    """
+
+    def __init__(self, robot: Robot, cfg: LawConfig) -> None:
+        self.robot = robot
+        self.cfg = cfg
+
+    def step(self, q: FloatArray, v: FloatArray, ref: Reference) -> LawOutput:
+        """Torque for state (q [rad], v [rad/s]) and reference ``ref``.
+
+        Raises:
+            LawError: non-finite state.
+        """
+        if not (np.isfinite(q).all() and np.isfinite(v).all()):
+            raise LawError(f"non-finite state q={q}, v={v}")
+        return compute_torque(self.robot.terms(q, v), v, ref, self.cfg)

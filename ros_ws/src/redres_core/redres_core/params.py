@@ -1,0 +1,425 @@
+"""Parameter schema and ROS params-file handling, without ROS.
+
+One flat namespace of parameters describes a scenario. Each parameter has a
+:class:`ParamSpec` (type, default, description, range, read-only flag, the nodes that
+declare it). Scenario files are ROS 2 params files::
+
+    /**:
+      ros__parameters:
+        gravity: true          # shared by every node that declares it
+    redres_controller:
+      ros__parameters:
+        k: 2.0
+
+The ROS nodes build their ``ParameterDescriptor`` from this schema, the headless simulator
+merges all sections into one flat dict, and the launcher writes the resolved dict back as a
+params file with :func:`to_params_yaml`, so all three read the very same values.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Iterable, Mapping
+from dataclasses import dataclass
+from enum import Enum
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+from redres_core.errors import ConfigError
+
+NODE_TRAJ = "redres_traj"
+NODE_CONTROLLER = "redres_controller"
+NODE_SIM = "redres_sim"
+NODES: tuple[str, ...] = (NODE_TRAJ, NODE_CONTROLLER, NODE_SIM)
+
+ParamValue = bool | int | float | str | list[float] | list[str]
+
+
+class ParamType(Enum):
+    """Parameter types, named as in ``rcl_interfaces/msg/ParameterType``."""
+
+    BOOL = "bool"
+    INTEGER = "integer"
+    DOUBLE = "double"
+    STRING = "string"
+    DOUBLE_ARRAY = "double_array"
+
+
+@dataclass(frozen=True)
+class ParamSpec:
+    """Declaration of one parameter.
+
+    Attributes:
+        name: flat parameter name (dots allowed, as in ROS).
+        type: the parameter type.
+        default: default value.
+        description: what it is, with its unit.
+        nodes: the nodes that declare it.
+        read_only: a change while a run goes on makes no sense (model, dt, path...).
+        range: inclusive ``(low, high)`` bounds for numbers and for every array element.
+        choices: allowed values of a string parameter.
+        length: required length of an array; ``"nq"``/``"nv"``/``"task"`` for model-sized.
+    """
+
+    name: str
+    type: ParamType
+    default: ParamValue
+    description: str
+    nodes: tuple[str, ...]
+    read_only: bool = False
+    range: tuple[float, float] | None = None
+    choices: tuple[str, ...] | None = None
+    length: int | str | None = None
+
+
+_ALL = NODES
+_MODEL = (NODE_TRAJ, NODE_CONTROLLER, NODE_SIM)
+
+SCHEMA_LIST: tuple[ParamSpec, ...] = (
+    # --- robot model (shared) ---
+    ParamSpec("robot.link_lengths", ParamType.DOUBLE_ARRAY, [1.0, 1.0, 1.0],
+              "Link lengths a_i of the planar serial arm [m] (seed table 1).", _MODEL,
+              read_only=True, range=(1e-6, 1e3)),
+    ParamSpec("robot.link_masses", ParamType.DOUBLE_ARRAY, [10.0, 10.0, 10.0],
+              "Link masses m_i, uniform rods [kg] (seed table 3).", _MODEL,
+              read_only=True, range=(1e-6, 1e6)),
+    ParamSpec("robot.com_fractions", ParamType.DOUBLE_ARRAY, [0.5, 0.5, 0.5],
+              "Centre of mass of link i at fraction dc_i/a_i of its length [-] (seed table 2).",
+              _MODEL, read_only=True, range=(0.0, 1.0)),
+    ParamSpec("robot.effort_limits", ParamType.DOUBLE_ARRAY, [1.0e6, 1.0e6, 1.0e6],
+              "Joint effort limits written into the URDF [N m]; the plant saturates at them.",
+              _MODEL, read_only=True, range=(1e-9, 1e12)),
+    ParamSpec("robot.urdf", ParamType.STRING, "",
+              "Path of a URDF to use instead of the generated planar arm ('' = generate).",
+              _MODEL, read_only=True),
+    ParamSpec("robot.ee_frame", ParamType.STRING, "ee",
+              "Frame of the task point (tip of the last link).", _MODEL, read_only=True),
+    ParamSpec("gravity", ParamType.BOOL, True,
+              "Gravity acts on the plant, and the controller's n includes g(q).",
+              (NODE_CONTROLLER, NODE_SIM), read_only=True),
+    ParamSpec("g", ParamType.DOUBLE, 9.81,
+              "Gravity acceleration along -y of the base [m/s^2].",
+              (NODE_CONTROLLER, NODE_SIM), read_only=True, range=(0.0, 100.0)),
+    ParamSpec("q0", ParamType.DOUBLE_ARRAY, [math.pi / 6, math.pi / 6, math.pi / 6],
+              "Initial joint positions [rad]; also fixes the path start f(q0).",
+              (NODE_TRAJ, NODE_SIM), read_only=True, range=(-100.0, 100.0), length="nq"),
+    ParamSpec("dt", ParamType.DOUBLE, 1e-3,
+              "Plant integration step and control period [s].",
+              (NODE_TRAJ, NODE_SIM), read_only=True, range=(1e-6, 0.1)),
+    ParamSpec("duration", ParamType.DOUBLE, 5.0,
+              "Duration T of the rest-to-rest motion [s].",
+              (NODE_TRAJ, NODE_SIM), read_only=True, range=(1e-3, 1e4)),
+    ParamSpec("settle", ParamType.DOUBLE, 0.0,
+              "Time simulated after T while the reference holds still [s].",
+              (NODE_TRAJ, NODE_SIM), read_only=True, range=(0.0, 1e4)),
+    # --- trajectory ---
+    ParamSpec("path", ParamType.STRING, "linear",
+              "Path shape: linear (f(q0) to linear.end), circular, or hold (f(q0)).",
+              (NODE_TRAJ,), read_only=True, choices=("linear", "circular", "hold")),
+    ParamSpec("linear.end", ParamType.DOUBLE_ARRAY, [2.5, 0.0],
+              "End point of the linear path [m].", (NODE_TRAJ,), read_only=True,
+              range=(-1e3, 1e3), length="task"),
+    ParamSpec("circular.center", ParamType.DOUBLE_ARRAY, [1.5, 1.0],
+              "Centre of the circular path [m].", (NODE_TRAJ,), read_only=True,
+              range=(-1e3, 1e3), length="task"),
+    ParamSpec("circular.radius", ParamType.DOUBLE, 0.5,
+              "Radius of the circular path [m].", (NODE_TRAJ,), read_only=True,
+              range=(1e-6, 1e3)),
+    ParamSpec("circular.turns", ParamType.DOUBLE, 1.0,
+              "Turns travelled over s in [0, 1] [-] (negative: clockwise).", (NODE_TRAJ,),
+              read_only=True, range=(-100.0, 100.0)),
+    ParamSpec("circular.phase", ParamType.DOUBLE, 0.0,
+              "Angle of the start point on the circle [rad].", (NODE_TRAJ,),
+              read_only=True, range=(-100.0, 100.0)),
+    # --- controller ---
+    ParamSpec("k", ParamType.DOUBLE, 2.0,
+              "Inertia-weighting exponent k of min ||tau - tau0||^2_{M^-k} [-].",
+              (NODE_CONTROLLER,), range=(-100.0, 100.0)),
+    ParamSpec("kp", ParamType.DOUBLE_ARRAY, [400.0, 400.0],
+              "Task proportional gains K_P (diagonal) [1/s^2].", (NODE_CONTROLLER,),
+              range=(0.0, 1e8), length="task"),
+    ParamSpec("kd", ParamType.DOUBLE_ARRAY, [40.0, 40.0],
+              "Task derivative gains K_D (diagonal) [1/s].", (NODE_CONTROLLER,),
+              range=(0.0, 1e6), length="task"),
+    ParamSpec("kd_null", ParamType.DOUBLE_ARRAY, [40.0, 40.0, 40.0],
+              "Null-space damping gains K^_D (diagonal) of tau0 = -M K^_D v [1/s].",
+              (NODE_CONTROLLER,), range=(0.0, 1e6), length="nv"),
+    ParamSpec("damping", ParamType.BOOL, True,
+              "Apply the null-space damping torque tau0 = -M K^_D v.", (NODE_CONTROLLER,)),
+    ParamSpec("pinv", ParamType.STRING, "robust",
+              "Evaluation of J#: 'robust' (eigenbasis, scaled, SVD) or 'literal' "
+              "(the seed's formula, inverting J M^(k-2) J^T).", (NODE_CONTROLLER,),
+              choices=("robust", "literal")),
+    ParamSpec("regularization", ParamType.DOUBLE, 0.0,
+              "Damped-least-squares threshold on the relative singular value of the "
+              "weighted task Jacobian (0 = off, the seed's exact law) [-].",
+              (NODE_CONTROLLER,), range=(0.0, 1.0)),
+    # --- plant ---
+    ParamSpec("integrator", ParamType.STRING, "rk4",
+              "Fixed-step integrator of the plant, torque held over the step.", (NODE_SIM,),
+              read_only=True, choices=("rk4", "euler", "semi_implicit_euler")),
+    ParamSpec("mode", ParamType.STRING, "lockstep",
+              "lockstep: each step waits for its torque; realtime: steps on the wall clock, "
+              "zero-order hold on the last torque.", (NODE_SIM,), read_only=True,
+              choices=("lockstep", "realtime")),
+    ParamSpec("tau_bound", ParamType.DOUBLE, 1.0e6,
+              "A torque above this (any joint) counts as divergence and stops the run [N m].",
+              (NODE_SIM,), range=(0.0, 1e300)),
+    ParamSpec("step_timeout", ParamType.DOUBLE, 5.0,
+              "Lockstep: wall time to wait for a step's torque before giving up [s].",
+              (NODE_SIM,), range=(1e-3, 3600.0)),
+    ParamSpec("watchdog", ParamType.DOUBLE, 0.05,
+              "Realtime mode: a torque older than this is stale and the safe behaviour "
+              "(zero torque plus joint damping) applies [s].", (NODE_SIM,),
+              range=(1e-4, 3600.0)),
+)
+
+SCHEMA: dict[str, ParamSpec] = {spec.name: spec for spec in SCHEMA_LIST}
+
+
+def node_params(node: str) -> list[ParamSpec]:
+    """Return the specs that ``node`` declares, in schema order."""
+    return [spec for spec in SCHEMA_LIST if node in spec.nodes]
+
+
+def defaults() -> dict[str, ParamValue]:
+    """Return a fresh flat dict of every parameter at its default."""
+    return {spec.name: _copy(spec.default) for spec in SCHEMA_LIST}
+
+
+def _copy(value: ParamValue) -> ParamValue:
+    return list(value) if isinstance(value, list) else value
+
+
+def coerce(name: str, value: Any) -> ParamValue:
+    """Check ``value`` against the schema of ``name`` and return it in canonical type.
+
+    Integers are accepted for doubles (``k: 1`` means ``k: 1.0``); nothing else is
+    converted. Non-finite doubles, out-of-range numbers and unknown choices are refused.
+
+    Raises:
+        ConfigError: naming the parameter and what is wrong.
+    """
+    spec = SCHEMA.get(name)
+    if spec is None:
+        raise ConfigError(f"unknown parameter '{name}'", name=name)
+    kind = spec.type
+    if kind is ParamType.BOOL:
+        if not isinstance(value, bool):
+            raise ConfigError(f"parameter '{name}' must be a bool, got {value!r}", name=name)
+        return value
+    if kind is ParamType.INTEGER:
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise ConfigError(f"parameter '{name}' must be an integer, got {value!r}",
+                              name=name)
+        _check_range(spec, float(value))
+        return value
+    if kind is ParamType.DOUBLE:
+        number = _as_double(name, value)
+        _check_range(spec, number)
+        return number
+    if kind is ParamType.STRING:
+        if not isinstance(value, str):
+            raise ConfigError(f"parameter '{name}' must be a string, got {value!r}", name=name)
+        if spec.choices is not None and value not in spec.choices:
+            raise ConfigError(
+                f"parameter '{name}' must be one of {', '.join(spec.choices)}; got {value!r}",
+                name=name)
+        return value
+    if not isinstance(value, (list, tuple)) or not value:
+        raise ConfigError(f"parameter '{name}' must be a non-empty list of numbers, "
+                          f"got {value!r}", name=name)
+    numbers = [_as_double(name, item) for item in value]
+    for number in numbers:
+        _check_range(spec, number)
+    if isinstance(spec.length, int) and len(numbers) != spec.length:
+        raise ConfigError(f"parameter '{name}' must have {spec.length} elements, "
+                          f"got {len(numbers)}", name=name)
+    return numbers
+
+
+def _as_double(name: str, value: Any) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise ConfigError(f"parameter '{name}' must be a number, got {value!r}", name=name)
+    number = float(value)
+    if not math.isfinite(number):
+        raise ConfigError(f"parameter '{name}' must be finite, got {value!r}", name=name)
+    return number
+
+
+def _check_range(spec: ParamSpec, number: float) -> None:
+    if spec.range is not None and not spec.range[0] <= number <= spec.range[1]:
+        raise ConfigError(
+            f"parameter '{spec.name}' = {number!r} is outside [{spec.range[0]:g}, "
+            f"{spec.range[1]:g}]", name=spec.name)
+
+
+def check_lengths(params: Mapping[str, ParamValue], *, nq: int, nv: int, ntask: int) -> None:
+    """Check the model-sized arrays (``length`` = nq/nv/task) against a model's sizes.
+
+    Raises:
+        ConfigError: naming the first array of the wrong length.
+    """
+    sizes = {"nq": nq, "nv": nv, "task": ntask}
+    for spec in SCHEMA_LIST:
+        if isinstance(spec.length, str):
+            value = params[spec.name]
+            assert isinstance(value, list)
+            want = sizes[spec.length]
+            if len(value) != want:
+                raise ConfigError(
+                    f"parameter '{spec.name}' must have {want} elements ({spec.length} of "
+                    f"the model), got {len(value)}", name=spec.name)
+
+
+def parse_override(text: str) -> tuple[str, ParamValue]:
+    """Parse one ``name:=value`` override, the value read as YAML (as ROS does).
+
+    Raises:
+        ConfigError: malformed text, unknown name or ill-typed value.
+    """
+    if ":=" not in text:
+        raise ConfigError(f"override '{text}' is not of the form name:=value")
+    name, _, raw = text.partition(":=")
+    name = name.strip()
+    try:
+        value = yaml.safe_load(raw) if raw.strip() else ""
+    except yaml.YAMLError as err:
+        raise ConfigError(f"override '{text}': value is not valid YAML", name=name) from err
+    if isinstance(value, str) and raw.strip().lower() in {".nan", "nan", "inf", "-inf",
+                                                          ".inf", "-.inf"}:
+        value = float(raw.strip().lstrip("."))
+    return name, coerce(name, value)
+
+
+def apply_overrides(params: Mapping[str, ParamValue],
+                    overrides: Iterable[str]) -> dict[str, ParamValue]:
+    """Return a copy of ``params`` with every ``name:=value`` override applied."""
+    result = dict(params)
+    for text in overrides:
+        name, value = parse_override(text)
+        result[name] = value
+    return result
+
+
+def read_params_file(path: str | Path) -> dict[str, dict[str, Any]]:
+    """Read a ROS 2 params file into ``{node_or_/**: {name: value}}``, unvalidated.
+
+    Nested dicts under ``ros__parameters`` are flattened with dots, as ROS does.
+
+    Raises:
+        ConfigError: missing file, malformed YAML, or not a params file.
+    """
+    file = Path(path)
+    try:
+        text = file.read_text(encoding="utf-8")
+    except FileNotFoundError as err:
+        raise ConfigError(f"scenario file '{file}' does not exist", name=str(file)) from err
+    except OSError as err:
+        raise ConfigError(f"scenario file '{file}' cannot be read: {err.strerror}",
+                          name=str(file)) from err
+    try:
+        data = yaml.safe_load(text)
+    except yaml.YAMLError as err:
+        where = getattr(err, "problem_mark", None)
+        line = f" at line {where.line + 1}" if where is not None else ""
+        raise ConfigError(f"scenario file '{file}' is not valid YAML{line}",
+                          name=str(file)) from err
+    if not isinstance(data, dict):
+        raise ConfigError(f"scenario file '{file}' is not a ROS params file "
+                          "(expected a mapping of node names)", name=str(file))
+    sections: dict[str, dict[str, Any]] = {}
+    for node, body in data.items():
+        if not isinstance(body, dict) or not isinstance(body.get("ros__parameters"), dict):
+            raise ConfigError(f"scenario file '{file}': section '{node}' has no "
+                              "'ros__parameters' mapping", name=str(file))
+        sections[str(node).lstrip("/") if str(node) != "/**" else "/**"] = _flatten(
+            body["ros__parameters"])
+    return sections
+
+
+def _flatten(tree: Mapping[str, Any], prefix: str = "") -> dict[str, Any]:
+    flat: dict[str, Any] = {}
+    for key, value in tree.items():
+        name = f"{prefix}{key}"
+        if isinstance(value, dict):
+            flat.update(_flatten(value, prefix=f"{name}."))
+        else:
+            flat[name] = value
+    return flat
+
+
+# Parameters that ROS itself declares on every node; allowed in a params file, not ours.
+ROS_BUILTIN_PARAMS = frozenset({"use_sim_time", "start_type_description_service"})
+
+
+def resolve(sections: Mapping[str, Mapping[str, Any]], *,
+            source: str = "<params>") -> dict[str, ParamValue]:
+    """Merge params-file sections into one validated flat dict over the defaults.
+
+    ``/**`` applies first, then each node section; a parameter given in a node section
+    that does not declare it is an error (the node would never see it).
+
+    Raises:
+        ConfigError: unknown node, unknown parameter, wrong type or conflicting values.
+    """
+    params = defaults()
+    given: dict[str, tuple[str, ParamValue]] = {}
+    order = sorted(sections, key=lambda node: node != "/**")
+    for node in order:
+        if node != "/**" and node not in NODES:
+            raise ConfigError(f"{source}: unknown node section '{node}' "
+                              f"(known: /**, {', '.join(NODES)})", name=node)
+        for name, raw in sections[node].items():
+            if name in ROS_BUILTIN_PARAMS:
+                continue
+            try:
+                value = coerce(name, raw)
+            except ConfigError as err:
+                raise ConfigError(f"{source}: {err}", name=err.name) from err
+            spec = SCHEMA[name]
+            if node != "/**" and node not in spec.nodes:
+                raise ConfigError(f"{source}: parameter '{name}' is not declared by node "
+                                  f"'{node}' (declared by {', '.join(spec.nodes)})",
+                                  name=name)
+            if node != "/**" and name in given and given[name][0] != "/**" \
+                    and given[name][1] != value:
+                raise ConfigError(f"{source}: parameter '{name}' has different values in "
+                                  f"sections '{given[name][0]}' and '{node}'", name=name)
+            given[name] = (node, value)
+            params[name] = value
+    return params
+
+
+def load_scenario(path: str | Path,
+                  overrides: Iterable[str] = ()) -> dict[str, ParamValue]:
+    """Read, validate and override a scenario params file into a flat dict."""
+    params = resolve(read_params_file(path), source=str(path))
+    return apply_overrides(params, overrides)
+
+
+def to_params_yaml(params: Mapping[str, ParamValue], *, use_sim_time: bool | None = None,
+                   header: str = "") -> str:
+    """Write a flat dict as a ROS params file: shared values under ``/**``.
+
+    A parameter declared by more than one node goes under ``/**``; the others under
+    their node. ``use_sim_time`` (if given) is added for the non-plant nodes.
+    """
+    shared: dict[str, Any] = {}
+    per_node: dict[str, dict[str, Any]] = {node: {} for node in NODES}
+    for spec in SCHEMA_LIST:
+        value = _copy(params[spec.name])
+        if len(spec.nodes) > 1:
+            shared[spec.name] = value
+        else:
+            per_node[spec.nodes[0]][spec.name] = value
+    if use_sim_time is not None:
+        per_node[NODE_TRAJ]["use_sim_time"] = use_sim_time
+        per_node[NODE_CONTROLLER]["use_sim_time"] = use_sim_time
+    doc: dict[str, Any] = {"/**": {"ros__parameters": shared}}
+    for node in NODES:
+        doc[node] = {"ros__parameters": per_node[node]}
+    body = yaml.safe_dump(doc, sort_keys=False, default_flow_style=None)
+    return f"{header}{body}"

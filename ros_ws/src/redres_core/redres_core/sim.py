@@ -1,0 +1,237 @@
+"""The plant and the headless simulator: trajectory, controller and plant in one loop.
+
+The loop is exactly the lockstep ROS graph without the transport. At step i
+(:math:`t_i = i\\,dt_{ns}`): the plant's state (q_i, v_i) and the reference r_d(t_i) go into
+the law, the torque tau_i is applied (saturated at the effort limits) over
+:math:`[t_i, t_{i+1}]`. The last state, at t_end = duration + settle, gets its torque
+computed and recorded but not applied. A run stops early, ``diverged``, on a non-finite
+state or torque, or on a torque above ``tau_bound``.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from redres_core.errors import ConfigError, LawError
+from redres_core.integrator import get_integrator
+from redres_core.law import Controller, LawConfig, LawOutput
+from redres_core.metrics import summarize
+from redres_core.model import FloatArray, Robot, robot_from_params
+from redres_core.params import ParamValue, check_lengths, coerce
+from redres_core.topics import dt_to_ns, ns_to_s
+from redres_core.traj import Trajectory, trajectory_from_params
+
+#: controller parameters that may change while a run goes on.
+RUNTIME_CONTROLLER_PARAMS = ("k", "kp", "kd", "kd_null", "damping", "pinv", "regularization")
+
+
+class Plant:
+    """The simulated arm: state, fixed-step integration, torque saturation.
+
+    Args:
+        robot: model with its own ``pin.Data``.
+        q0: initial positions [rad]; the initial velocity is zero.
+        dt: step [s].
+        integrator: name in :data:`redres_core.integrator.INTEGRATORS`.
+    """
+
+    def __init__(self, robot: Robot, q0: Sequence[float], dt: float,
+                 integrator: str = "rk4") -> None:
+        self.robot = robot
+        self.q: FloatArray = np.array(q0, dtype=float)
+        self.v: FloatArray = np.zeros(robot.nv)
+        self.dt = dt
+        self.dt_ns = dt_to_ns(dt)
+        self.step_index = 0
+        self._step = get_integrator(integrator)
+        self.limits = robot.effort_limits
+        self.applied: FloatArray = np.zeros(robot.nv)
+
+    @property
+    def t_ns(self) -> int:
+        """Current simulated time [ns]."""
+        return self.step_index * self.dt_ns
+
+    def saturate(self, tau: FloatArray) -> tuple[FloatArray, bool]:
+        """Clip tau to the effort limits [N m]; return it and whether it was clipped."""
+        clipped = np.clip(tau, -self.limits, self.limits)
+        return clipped, bool((clipped != tau).any())
+
+    def step(self, tau: FloatArray) -> bool:
+        """Apply tau [N m] (saturated) over one step; return whether it saturated."""
+        applied, saturated = self.saturate(tau)
+        self.q, self.v = self._step(self.robot, self.q, self.v, applied, self.dt)
+        self.applied = applied
+        self.step_index += 1
+        return saturated
+
+
+@dataclass
+class Change:
+    """A parameter change applied from the first step at or after ``t_ns``."""
+
+    t_ns: int
+    name: str
+    value: ParamValue
+
+
+@dataclass
+class SimRun:
+    """Arrays of one headless run; row i is step i (see the module docstring).
+
+    Attributes:
+        t_ns: step times [ns]; q, v: state [rad, rad/s]; tau: commanded torque [N m];
+        applied: torque applied over the step that ended at row i (joint_states effort);
+        rd, rd_dot, rd_ddot, s, sdot: reference; r: f(q) [m]; rdd_cmd [m/s^2];
+        cond, task_error, k, saturated: per-step law diagnostics;
+        changes: parameter changes applied, with the step time they took effect.
+    """
+
+    params: dict[str, ParamValue]
+    joint_names: list[str]
+    t_ns: np.ndarray
+    q: FloatArray
+    v: FloatArray
+    tau: FloatArray
+    applied: FloatArray
+    rd: FloatArray
+    rd_dot: FloatArray
+    rd_ddot: FloatArray
+    s: FloatArray
+    sdot: FloatArray
+    r: FloatArray
+    rdd_cmd: FloatArray
+    cond: FloatArray
+    task_error: FloatArray
+    k: FloatArray
+    saturated: np.ndarray
+    diverged: bool
+    diverged_reason: str
+    wall_s: float
+    changes: list[Change] = field(default_factory=list)
+
+    @property
+    def t(self) -> FloatArray:
+        """Step times [s]."""
+        return self.t_ns * 1e-9
+
+    def summary(self) -> dict[str, Any]:
+        """The metrics of :func:`redres_core.metrics.summarize` plus wall_s and rtf."""
+        out = summarize(self.t, self.tau, self.task_error, self.v, self.cond,
+                        diverged=self.diverged)
+        out["wall_s"] = self.wall_s
+        out["rtf"] = out["t_end"] / self.wall_s if self.wall_s > 0 else math.inf
+        return out
+
+
+def apply_controller_param(cfg: LawConfig, name: str, value: ParamValue) -> LawConfig:
+    """Return a new LawConfig with one runtime parameter changed (validated).
+
+    Raises:
+        ConfigError: not a runtime controller parameter, or an invalid value.
+    """
+    if name not in RUNTIME_CONTROLLER_PARAMS:
+        raise ConfigError(f"parameter '{name}' cannot change during a run", name=name)
+    value = coerce(name, value)
+    fields = {"k": cfg.k, "kp": cfg.kp, "kd": cfg.kd, "kd_null": cfg.kd_null,
+              "damping": cfg.damping, "pinv": cfg.pinv,
+              "regularization": cfg.regularization}
+    old = fields[name]
+    if isinstance(old, np.ndarray) and len(value) != len(old):  # type: ignore[arg-type]
+        raise ConfigError(f"parameter '{name}' must have {len(old)} elements, got "
+                          f"{len(value)}", name=name)  # type: ignore[arg-type]
+    fields[name] = np.asarray(value, dtype=float) if isinstance(old, np.ndarray) else value
+    return LawConfig(**fields)  # type: ignore[arg-type]
+
+
+def build(params: Mapping[str, ParamValue]) -> tuple[Robot, Trajectory, LawConfig]:
+    """Robot, trajectory and law configuration of a flat scenario dict (validated)."""
+    robot = robot_from_params(params)
+    check_lengths(params, nq=robot.nq, nv=robot.nv, ntask=robot.ntask)
+    return robot, trajectory_from_params(params, robot), LawConfig.from_params(params)
+
+
+def n_steps(params: Mapping[str, ParamValue]) -> int:
+    """Number of plant steps of a run: (duration + settle) / dt, rounded."""
+    total = float(params["duration"]) + float(params["settle"])  # type: ignore[arg-type]
+    return round(total / float(params["dt"]))  # type: ignore[arg-type]
+
+
+def run_headless(params: Mapping[str, ParamValue],
+                 changes: Sequence[Change] = ()) -> SimRun:
+    """Run a scenario in-process, deterministically, and return its arrays."""
+    robot, trajectory, cfg = build(params)
+    plant = Plant(robot.copy(), params["q0"], float(params["dt"]),  # type: ignore[arg-type]
+                  str(params["integrator"]))
+    controller = Controller(robot, cfg)
+    tau_bound = float(params["tau_bound"])  # type: ignore[arg-type]
+    steps = n_steps(params)
+    pending = sorted(changes, key=lambda c: c.t_ns)
+    applied_changes: list[Change] = []
+    nv, nt, rows = robot.nv, robot.ntask, steps + 1
+    t_ns = np.zeros(rows, dtype=np.int64)
+    q, v, tau, applied = (np.zeros((rows, nv)) for _ in range(4))
+    rd, rd_dot, rd_ddot, r, rdd = (np.zeros((rows, nt)) for _ in range(5))
+    s, sdot, cond, err, kcol = (np.zeros(rows) for _ in range(5))
+    sat = np.zeros(rows, dtype=bool)
+    diverged, reason = False, ""
+    last = -1
+    start = time.perf_counter()
+    for i in range(rows):
+        now = plant.t_ns
+        while pending and pending[0].t_ns <= now:
+            change = pending.pop(0)
+            if change.name in RUNTIME_CONTROLLER_PARAMS:
+                controller.cfg = apply_controller_param(controller.cfg, change.name,
+                                                        change.value)
+            elif change.name == "tau_bound":
+                tau_bound = float(coerce("tau_bound", change.value))  # type: ignore[arg-type]
+            else:
+                raise ConfigError(f"parameter '{change.name}' cannot change during a run",
+                                  name=change.name)
+            applied_changes.append(Change(now, change.name, change.value))
+        ref = trajectory.sample(ns_to_s(now))
+        t_ns[i] = now
+        q[i], v[i], applied[i] = plant.q, plant.v, plant.applied
+        rd[i], rd_dot[i], rd_ddot[i], s[i], sdot[i] = (ref.rd, ref.rd_dot, ref.rd_ddot,
+                                                       ref.s, ref.sdot)
+        kcol[i] = controller.cfg.k
+        try:
+            out: LawOutput = controller.step(plant.q, plant.v, ref)
+        except LawError as exc:
+            diverged, reason, last = True, f"law failed at t={ns_to_s(now):.4f} s: {exc}", i
+            tau[i] = np.nan
+            cond[i] = err[i] = np.nan
+            break
+        tau[i], r[i], rdd[i], cond[i], err[i] = (out.tau, out.r, out.rdd_cmd, out.cond,
+                                                 out.task_error)
+        sat[i] = bool((np.abs(out.tau) > plant.limits).any())
+        last = i
+        peak = float(np.max(np.abs(out.tau)))
+        if not math.isfinite(peak) or peak > tau_bound:
+            diverged = True
+            reason = (f"|tau| = {peak:.4g} N m > tau_bound {tau_bound:.4g} at "
+                      f"t = {ns_to_s(now):.4f} s" if math.isfinite(peak)
+                      else f"non-finite torque at t = {ns_to_s(now):.4f} s")
+            break
+        if i == rows - 1:
+            break
+        plant.step(out.tau)
+        if not (np.isfinite(plant.q).all() and np.isfinite(plant.v).all()):
+            diverged = True
+            reason = f"non-finite state at t = {ns_to_s(plant.t_ns):.4f} s"
+            break
+    wall = time.perf_counter() - start
+    n = last + 1
+    return SimRun(params=dict(params), joint_names=list(robot.joint_names), t_ns=t_ns[:n],
+                  q=q[:n], v=v[:n], tau=tau[:n], applied=applied[:n], rd=rd[:n],
+                  rd_dot=rd_dot[:n], rd_ddot=rd_ddot[:n], s=s[:n], sdot=sdot[:n], r=r[:n],
+                  rdd_cmd=rdd[:n], cond=cond[:n], task_error=err[:n], k=kcol[:n],
+                  saturated=sat[:n], diverged=diverged, diverged_reason=reason,
+                  wall_s=wall, changes=applied_changes)
