@@ -29,10 +29,9 @@ Two evaluations of :math:`J^{\#}`:
 ``robust`` (default)
     in the eigenbasis, with :math:`D = (\Lambda/\lambda_{ref})^{(k-2)/2}` scaled so that
     :math:`\max D = 1` (no overflow for any k), :math:`A = J U D` gives
-    :math:`G \propto A A^T` and :math:`J^{\#} = U D A^{+}`. :math:`A^{+}` comes from a
-    Householder QR of the row-graded :math:`A^T` (rows sorted by decreasing D, the order in
-    which QR is accurate for graded matrices) and an SVD of the small triangular factor,
-    never forming :math:`G`. Its error grows like :math:`\kappa(A) = \sqrt{\kappa(G)}`
+    :math:`G \propto A A^T` and :math:`J^{\#} = U D A^{+}`. :math:`A^{+}` comes from the
+    SVD of the row-graded :math:`A^T` (rows sorted by decreasing D, the order in which
+    Householder reductions are accurate for graded matrices), never forming :math:`G`. Its error grows like :math:`\kappa(A) = \sqrt{\kappa(G)}`
     instead of :math:`\kappa(G)`.
 
 An optional damped-least-squares regularisation (threshold :math:`\varepsilon` on
@@ -175,47 +174,39 @@ def weighted_pinv(J: FloatArray, M: FloatArray, k: float, *,  # noqa: N803
         k: weighting exponent.
         method: ``"robust"`` or ``"literal"`` (see the module docstring).
         regularization: DLS threshold (robust only; 0 = exact).
-        eig: precomputed :func:`eig_sym` of M.
+        eig: precomputed :func:`eig_sym` of M (eigenvalues ascending).
+
+    Raises:
+        LawError: unknown method or a LAPACK failure.
     """
-    w, U = eig_sym(M) if eig is None else eig
+    w, U = eig_sym(M) if eig is None else eig  # noqa: N806
     p = 0.5 * (k - 2.0)
-    logw = np.log(w)
-    ref = logw[-1] if p >= 0.0 else logw[0]
-    d = np.exp(p * (logw - ref))                      # max(d) == 1, no overflow
-    Bt = (J @ U).T * d[:, None]                         # A^T, n x m, rows graded by d
-    order = np.argsort(-d, kind="stable")
-    qr, tau, _, info = lapack.dgeqrf(Bt[order])
+    if p >= 0.0:                      # order the eigenpairs so that D decreases from 1
+        w, U = w[::-1], U[:, ::-1]  # noqa: N806
+    d = (w / w[0]) ** p               # D = (Lambda / lambda_ref)^((k-2)/2), max(D) = 1
+    Bt = U.T @ J.T  # noqa: N806
+    Bt *= d[:, None]                  # A^T = (J U D)^T, rows graded, largest first
+    ub, s, vt, info = lapack.dgesvd(Bt, full_matrices=0)
     if info != 0:
-        raise LawError(f"QR of the weighted Jacobian failed (info {info})")
-    m = J.shape[0]
-    R = np.triu(qr[:m, :m])
-    Q, _, info = lapack.dorgqr(qr[:, :m], tau)
-    ur, s, vrt, info2 = lapack.dgesvd(R)
-    if info != 0 or info2 != 0:
-        raise LawError(f"SVD of the weighted Jacobian failed (info {info}, {info2})")
+        raise LawError(f"SVD of the weighted Jacobian failed (LAPACK info {info})")
     ratio = float(s[-1] / s[0]) if s[0] > 0.0 else 0.0
-    cond = 1.0 / ratio**2 if ratio > 0.0 else math.inf
+    cond = 1.0 / (ratio * ratio) if ratio > 0.0 else math.inf
+    if method == "robust":
+        if regularization > 0.0 and ratio < regularization:
+            eps_s = regularization * s[0]
+            inv_s = s / (s * s + np.where(s < eps_s, eps_s * eps_s - s * s, 0.0))
+        else:
+            inv_s = 1.0 / s
+        # A^T = ub S vt  =>  A^+ = ub S^-1 vt,  J# = U D A^+
+        return WeightedPinv((U * d) @ ((ub * inv_s) @ vt), cond, ratio)
     if method == "literal":
-        W = (U * w ** (k - 2.0)) @ U.T
-        G = J @ W @ J.T
+        W = (U * w ** (k - 2.0)) @ U.T  # noqa: N806
         try:
-            J_sharp = W @ J.T @ np.linalg.inv(G)
+            J_sharp = W @ J.T @ np.linalg.inv(J @ W @ J.T)  # noqa: N806
         except np.linalg.LinAlgError:
-            J_sharp = np.full((J.shape[1], m), np.nan)
+            J_sharp = np.full((J.shape[1], J.shape[0]), np.nan)  # noqa: N806
         return WeightedPinv(J_sharp, cond, ratio)
-    if method != "robust":
-        raise LawError(f"pinv must be one of {PINV_METHODS}, got {method!r}")
-    if regularization > 0.0 and ratio < regularization:
-        eps_s = regularization * s[0]
-        lam2 = np.where(s < eps_s, eps_s**2 - s**2, 0.0)
-        inv_s = s / (s**2 + lam2)
-    else:
-        inv_s = 1.0 / s
-    # A = Bt^T = (P^T Q R)^T,  R = ur diag(s) vr^T  =>  A^+ = P^T Q ur diag(1/s) vr^T
-    Ap = np.empty_like(Bt)
-    Ap[order] = (Q @ ur * inv_s) @ vrt
-    J_sharp = (U * d) @ Ap
-    return WeightedPinv(J_sharp, cond, ratio)
+    raise LawError(f"pinv must be one of {PINV_METHODS}, got {method!r}")
 
 
 def compute_torque(terms: Terms, v: FloatArray, ref: Reference,
@@ -237,22 +228,20 @@ def compute_torque(terms: Terms, v: FloatArray, ref: Reference,
         cfg: gains and switches.
     """
     M, J = terms.M, terms.J  # noqa: N806
-    eig = eig_sym(M)
-    w, U = eig  # noqa: N806
+    w, U = eig = eig_sym(M)  # noqa: N806
     pinv = weighted_pinv(J, M, cfg.k, method=cfg.pinv, regularization=cfg.regularization,
                          eig=eig)
     err = ref.rd - terms.r
     rdd_cmd = ref.rd_ddot + cfg.kd * (ref.rd_dot - J @ v) + cfg.kp * err
-    minv_n = U @ ((U.T @ terms.nle) / w)
-    b = rdd_cmd - terms.dJv + J @ minv_n
+    b = rdd_cmd - terms.dJv + J @ (U @ ((terms.nle @ U) / w))
     if cfg.damping:
-        y = -cfg.kd_null * v
+        y = cfg.kd_null * v
+        y *= -1.0
         acc = y + pinv.J_sharp @ (b - J @ y)
     else:
         acc = pinv.J_sharp @ b
-    tau = M @ acc
-    return LawOutput(tau=tau, cond=pinv.cond, rdd_cmd=rdd_cmd, r=terms.r,
-                     task_error=float(math.sqrt(err @ err)), sigma_ratio=pinv.sigma_ratio)
+    return LawOutput(tau=M @ acc, cond=pinv.cond, rdd_cmd=rdd_cmd, r=terms.r,
+                     task_error=math.sqrt(err @ err), sigma_ratio=pinv.sigma_ratio)
 
 
 class Controller:

@@ -145,8 +145,10 @@ class Robot:
         self.joint_names: list[str] = [str(n) for n in self.model.names[1:]]
         self.effort_limits: FloatArray = np.array(self.model.effortLimit, dtype=float)
         self._axes = list(TASK_AXES)
+        self._task = slice(TASK_AXES[0], TASK_AXES[-1] + 1)
+        if list(range(TASK_AXES[0], TASK_AXES[-1] + 1)) != self._axes:
+            raise ModelError(f"task axes {TASK_AXES} must be contiguous")
         self._zero = np.zeros(self.nv)
-        self._iu = np.triu_indices(self.nv, 1)
 
     def copy(self) -> Robot:
         """Return a robot on the same model with its own ``pin.Data``."""
@@ -159,10 +161,7 @@ class Robot:
     # --- dynamics --------------------------------------------------------------------
     def M(self, q: FloatArray) -> FloatArray:  # noqa: N802 (Pinocchio's vocabulary)
         """Joint-space inertia matrix M(q), symmetric [kg m^2] (Pinocchio CRBA)."""
-        upper = pin.crba(self.model, self.data, q)
-        full = np.array(upper)
-        full[self._iu[1], self._iu[0]] = full[self._iu]
-        return full
+        return pin.crba(self.model, self.data, q).copy()
 
     def nle(self, q: FloatArray, v: FloatArray) -> FloatArray:
         """Non-linear effects c(q, v) + g(q) [N m] (g = 0 without gravity)."""
@@ -202,21 +201,21 @@ class Robot:
         return np.array(acc.linear[self._axes])
 
     def terms(self, q: FloatArray, v: FloatArray) -> Terms:
-        """M, n, f(q), J and J'v at (q, v) in one pass over the model."""
-        model, data, fid = self.model, self.data, self.frame_id
+        """M, n, f(q), J and J'v at (q, v) in one pass over the model.
+
+        Pinocchio's Python ``crba`` returns the full symmetric M (its binding fills the
+        lower triangle); the tests check the symmetry.
+        """
+        model, data, fid, ax = self.model, self.data, self.frame_id, self._task
         pin.forwardKinematics(model, data, q, v, self._zero)
-        pin.updateFramePlacement(model, data, fid)
         acc = pin.getFrameClassicalAcceleration(model, data, fid, pin.LOCAL_WORLD_ALIGNED)
         pin.computeJointJacobians(model, data, q)
         jac = pin.getFrameJacobian(model, data, fid, pin.LOCAL_WORLD_ALIGNED)
-        mass = pin.crba(model, data, q)
-        full = np.array(mass)
-        full[self._iu[1], self._iu[0]] = full[self._iu]
+        mass = pin.crba(model, data, q).copy()
         nle = pin.nonLinearEffects(model, data, q, v)
-        return Terms(M=full, nle=np.array(nle),
-                     r=np.array(data.oMf[fid].translation[self._axes]),
-                     J=np.array(jac[self._axes]), dJv=np.array(acc.linear[self._axes]))
-
+        placement = pin.updateFramePlacement(model, data, fid)
+        return Terms(M=mass, nle=nle.copy(), r=placement.translation[ax].copy(),
+                     J=jac[ax].copy(), dJv=acc.linear[ax].copy())
 
 def gravity_vector(params: Mapping[str, object]) -> tuple[float, float, float]:
     """Gravity of the base from the ``gravity`` and ``g`` parameters [m/s^2]."""

@@ -51,6 +51,7 @@ class Plant:
         self.step_index = 0
         self._step = get_integrator(integrator)
         self.limits = robot.effort_limits
+        self.limit_min = float(self.limits.min())
         self.applied: FloatArray = np.zeros(robot.nv)
 
     @property
@@ -58,14 +59,21 @@ class Plant:
         """Current simulated time [ns]."""
         return self.step_index * self.dt_ns
 
-    def saturate(self, tau: FloatArray) -> tuple[FloatArray, bool]:
-        """Clip tau to the effort limits [N m]; return it and whether it was clipped."""
+    def saturate(self, tau: FloatArray, peak: float | None = None) -> tuple[FloatArray, bool]:
+        """Clip tau to the effort limits [N m]; return it and whether it was clipped.
+
+        ``peak`` = max |tau|, if the caller has it, skips the clip when under every limit.
+        """
+        if peak is None:
+            peak = float(np.abs(tau).max())
+        if peak <= self.limit_min:
+            return tau, False
         clipped = np.clip(tau, -self.limits, self.limits)
         return clipped, bool((clipped != tau).any())
 
-    def step(self, tau: FloatArray) -> bool:
+    def step(self, tau: FloatArray, peak: float | None = None) -> bool:
         """Apply tau [N m] (saturated) over one step; return whether it saturated."""
-        applied, saturated = self.saturate(tau)
+        applied, saturated = self.saturate(tau, peak)
         self.q, self.v = self._step(self.robot, self.q, self.v, applied, self.dt)
         self.applied = applied
         self.step_index += 1
@@ -211,9 +219,8 @@ def run_headless(params: Mapping[str, ParamValue],
             break
         tau[i], r[i], rdd[i], cond[i], err[i] = (out.tau, out.r, out.rdd_cmd, out.cond,
                                                  out.task_error)
-        sat[i] = bool((np.abs(out.tau) > plant.limits).any())
         last = i
-        peak = float(np.max(np.abs(out.tau)))
+        peak = float(np.abs(out.tau).max())
         if not math.isfinite(peak) or peak > tau_bound:
             diverged = True
             reason = (f"|tau| = {peak:.4g} N m > tau_bound {tau_bound:.4g} at "
@@ -221,12 +228,10 @@ def run_headless(params: Mapping[str, ParamValue],
                       else f"non-finite torque at t = {ns_to_s(now):.4f} s")
             break
         if i == rows - 1:
+            sat[i] = plant.saturate(out.tau, peak)[1]
             break
-        plant.step(out.tau)
-        if not (np.isfinite(plant.q).all() and np.isfinite(plant.v).all()):
-            diverged = True
-            reason = f"non-finite state at t = {ns_to_s(plant.t_ns):.4f} s"
-            break
+        # a non-finite state after this step makes the next controller.step raise LawError
+        sat[i] = plant.step(out.tau, peak)
     wall = time.perf_counter() - start
     n = last + 1
     return SimRun(params=dict(params), joint_names=list(robot.joint_names), t_ns=t_ns[:n],

@@ -78,7 +78,7 @@ class LinearPath:
         return self.end - self.start
 
     def ddr(self, s: float) -> FloatArray:
-        return np.zeros_like(self.start)
+        return 0.0 * self.start
 
 
 @dataclass(frozen=True)
