@@ -12,6 +12,7 @@
     dt: 0.001
     duration: 5.0
     settle: 0.0
+    mode: lockstep
 redres_traj:
   ros__parameters:
     path: linear
@@ -27,4 +28,3 @@ redres_controller:
 redres_sim:
   ros__parameters:
     integrator: rk4
-    mode: lockstep

@@ -19,6 +19,7 @@ params file with :func:`to_params_yaml`, so all three read the very same values.
 from __future__ import annotations
 
 import math
+import re
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass
 from enum import Enum
@@ -28,6 +29,24 @@ from typing import Any
 import yaml
 
 from redres_core.errors import ConfigError
+
+class _RosYamlLoader(yaml.SafeLoader):
+    """SafeLoader that also reads ``1e3`` and ``5e-4`` as floats (YAML 1.2, as ROS does).
+
+    PyYAML follows YAML 1.1, where a float needs a dot; ROS 2's parser does not.
+    """
+
+
+_RosYamlLoader.add_implicit_resolver(
+    "tag:yaml.org,2002:float",
+    re.compile(r"^[-+]?(?:[0-9][0-9_]*)(?:\.[0-9_]*)?[eE][-+]?[0-9]+$"),
+    list("-+0123456789"))
+
+
+def yaml_load(text: str) -> Any:
+    """Parse YAML text the way ROS 2 parameter files and ``-p`` values are read."""
+    return yaml.load(text, Loader=_RosYamlLoader)  # noqa: S506 (a SafeLoader subclass)
+
 
 NODE_TRAJ = "redres_traj"
 NODE_CONTROLLER = "redres_controller"
@@ -161,9 +180,13 @@ SCHEMA_LIST: tuple[ParamSpec, ...] = (
               "Fixed-step integrator of the plant, torque held over the step.", (NODE_SIM,),
               read_only=True, choices=("rk4", "euler", "semi_implicit_euler")),
     ParamSpec("mode", ParamType.STRING, "lockstep",
-              "lockstep: each step waits for its torque; realtime: steps on the wall clock, "
-              "zero-order hold on the last torque.", (NODE_SIM,), read_only=True,
-              choices=("lockstep", "realtime")),
+              "lockstep: each step waits for its torque (deterministic); realtime: the plant "
+              "steps on the wall clock with a zero-order hold on the last torque received.",
+              _ALL, read_only=True, choices=("lockstep", "realtime")),
+    ParamSpec("autostart", ParamType.BOOL, True,
+              "Start stepping once a controller is connected; false: wait for the "
+              "~/start service (std_srvs/Trigger), as the launcher does.", (NODE_SIM,),
+              read_only=True),
     ParamSpec("tau_bound", ParamType.DOUBLE, 1.0e6,
               "A torque above this (any joint) counts as divergence and stops the run [N m].",
               (NODE_SIM,), range=(0.0, 1e300)),
@@ -256,14 +279,19 @@ def _check_range(spec: ParamSpec, number: float) -> None:
             f"{spec.range[1]:g}]", name=spec.name)
 
 
-def check_lengths(params: Mapping[str, ParamValue], *, nq: int, nv: int, ntask: int) -> None:
+def check_lengths(params: Mapping[str, ParamValue], *, nq: int, nv: int, ntask: int,
+                  node: str | None = None) -> None:
     """Check the model-sized arrays (``length`` = nq/nv/task) against a model's sizes.
+
+    With ``node``, only the parameters that node declares are checked.
 
     Raises:
         ConfigError: naming the first array of the wrong length.
     """
     sizes = {"nq": nq, "nv": nv, "task": ntask}
     for spec in SCHEMA_LIST:
+        if node is not None and node not in spec.nodes:
+            continue
         if isinstance(spec.length, str):
             value = params[spec.name]
             assert isinstance(value, list)
@@ -285,7 +313,7 @@ def parse_override(text: str) -> tuple[str, ParamValue]:
     name, _, raw = text.partition(":=")
     name = name.strip()
     try:
-        value = yaml.safe_load(raw) if raw.strip() else ""
+        value = yaml_load(raw) if raw.strip() else ""
     except yaml.YAMLError as err:
         raise ConfigError(f"override '{text}': value is not valid YAML", name=name) from err
     if isinstance(value, str) and raw.strip().lower() in {".nan", "nan", "inf", "-inf",
@@ -321,7 +349,7 @@ def read_params_file(path: str | Path) -> dict[str, dict[str, Any]]:
         raise ConfigError(f"scenario file '{file}' cannot be read: {err.strerror}",
                           name=str(file)) from err
     try:
-        data = yaml.safe_load(text)
+        data = yaml_load(text)
     except yaml.YAMLError as err:
         where = getattr(err, "problem_mark", None)
         line = f" at line {where.line + 1}" if where is not None else ""

@@ -1,0 +1,125 @@
+"""ROS parameters of a redres node, declared from :data:`redres_core.params.SCHEMA`.
+
+Each parameter gets a ``ParameterDescriptor`` (description, type, range, read_only, the
+allowed choices in ``additional_constraints``). Every value, at start-up and at runtime,
+is checked by :func:`redres_core.params.coerce`, so a node refuses exactly what the
+headless simulator refuses, with the same reason.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from typing import Any
+
+from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
+                                ParameterType, SetParametersResult)
+from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValueException
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from redres_core.errors import ConfigError
+from redres_core.params import (ROS_BUILTIN_PARAMS, SCHEMA, ParamSpec, ParamType, ParamValue,
+                                coerce, defaults, node_params)
+
+_ROS_TYPES = {
+    ParamType.BOOL: ParameterType.PARAMETER_BOOL,
+    ParamType.INTEGER: ParameterType.PARAMETER_INTEGER,
+    ParamType.DOUBLE: ParameterType.PARAMETER_DOUBLE,
+    ParamType.STRING: ParameterType.PARAMETER_STRING,
+    ParamType.DOUBLE_ARRAY: ParameterType.PARAMETER_DOUBLE_ARRAY,
+}
+
+
+class NodeConfigError(ConfigError):
+    """A node's start-up parameters are unknown, ill-typed or invalid."""
+
+
+def descriptor(spec: ParamSpec) -> ParameterDescriptor:
+    """The ROS descriptor of one schema entry."""
+    desc = ParameterDescriptor(name=spec.name, type=_ROS_TYPES[spec.type],
+                               description=spec.description, read_only=spec.read_only)
+    if spec.range is not None and spec.type is ParamType.DOUBLE:
+        desc.floating_point_range = [FloatingPointRange(
+            from_value=float(spec.range[0]), to_value=float(spec.range[1]), step=0.0)]
+    elif spec.range is not None and spec.type is ParamType.INTEGER:
+        desc.integer_range = [IntegerRange(from_value=int(spec.range[0]),
+                                           to_value=int(spec.range[1]), step=1)]
+    constraints = []
+    if spec.choices:
+        constraints.append(f"one of: {', '.join(spec.choices)}")
+    if spec.range is not None and spec.type is ParamType.DOUBLE_ARRAY:
+        constraints.append(f"each element in [{spec.range[0]:g}, {spec.range[1]:g}]")
+    if spec.length is not None:
+        constraints.append(f"length {spec.length}")
+    if spec.type in (ParamType.DOUBLE, ParamType.DOUBLE_ARRAY):
+        constraints.append("finite")
+    desc.additional_constraints = "; ".join(constraints)
+    return desc
+
+
+def declare_schema_params(node: Node, node_name: str) -> dict[str, ParamValue]:
+    """Declare every schema parameter of ``node_name`` and return the validated values.
+
+    The returned dict holds every schema name: the node's own declared values over the
+    defaults of the others (which the node does not use, e.g. ``gravity`` for the
+    kinematics-only trajectory node), so core builders take it as they take a scenario.
+
+    Overrides (params file, ``-p``) of names the schema does not know are an error, so a
+    typo in a params file stops the node instead of being silently ignored. Names of the
+    schema that this node does not declare (shared ``/**`` values) are ignored.
+
+    Raises:
+        NodeConfigError: naming the parameter.
+    """
+    overrides = getattr(node, "_parameter_overrides", {})
+    unknown = sorted(name for name in overrides
+                     if name not in SCHEMA and name not in ROS_BUILTIN_PARAMS
+                     and not name.startswith("qos_overrides."))
+    if unknown:
+        raise NodeConfigError(f"unknown parameter(s) {', '.join(unknown)} for node "
+                              f"'{node_name}'", name=unknown[0])
+    values: dict[str, ParamValue] = defaults()
+    for spec in node_params(node_name):
+        try:
+            param = node.declare_parameter(spec.name, spec.default, descriptor(spec))
+        except (InvalidParameterTypeException, InvalidParameterValueException) as err:
+            raise NodeConfigError(f"parameter '{spec.name}': {err}", name=spec.name) from err
+        try:
+            values[spec.name] = coerce(spec.name, _plain(param.value))
+        except ConfigError as err:
+            raise NodeConfigError(str(err), name=spec.name) from err
+    return values
+
+
+def _plain(value: Any) -> Any:
+    """rclpy gives arrays as ``array.array``; the schema wants lists."""
+    if hasattr(value, "tolist") and not isinstance(value, (str, bytes)):
+        return value.tolist()
+    if isinstance(value, tuple):
+        return list(value)
+    return value
+
+
+def validate_update(params: Sequence[Parameter], *,
+                    extra: Callable[[str, ParamValue], str | None] | None = None
+                    ) -> SetParametersResult:
+    """On-set callback body: refuse, with a reason, any value the schema refuses.
+
+    ``extra(name, value)`` may add node-specific checks (return a reason to refuse).
+    """
+    for param in params:
+        if param.name in ROS_BUILTIN_PARAMS:
+            continue
+        try:
+            value = coerce(param.name, _plain(param.value))
+        except ConfigError as err:
+            return SetParametersResult(successful=False, reason=str(err))
+        if extra is not None:
+            reason = extra(param.name, value)
+            if reason:
+                return SetParametersResult(successful=False, reason=reason)
+    return SetParametersResult(successful=True, reason="")
+
+
+def plain_value(param: Parameter) -> ParamValue:
+    """A parameter's value in the schema's canonical type."""
+    return coerce(param.name, _plain(param.value))

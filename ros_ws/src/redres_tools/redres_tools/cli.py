@@ -1,0 +1,188 @@
+"""The ``redres`` command line: a thin shell that parses arguments and returns exit codes.
+
+Exit codes: 0 success, 1 the run or tool failed (divergence is *not* a failure), 2 bad
+input (scenario, parameter, bag, usage). Errors print one line ``redres <cmd>: error: ...``
+on stderr, never a traceback.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+from collections.abc import Callable, Sequence
+from pathlib import Path
+from typing import Any
+
+from redres_core.errors import RedresError
+
+from redres_tools.errors import RedresToolsError
+
+EXIT_OK, EXIT_FAIL, EXIT_USAGE = 0, 1, 2
+
+
+class UsageError(RedresToolsError):
+    """Bad command-line input (exit code 2)."""
+
+
+def _json_value(value: Any) -> Any:
+    if isinstance(value, float) and not math.isfinite(value):
+        return None if math.isnan(value) else (1e308 if value > 0 else -1e308)
+    return value
+
+
+def format_summary(summary: dict[str, Any]) -> str:
+    """Human-readable summary lines of a run's metrics."""
+    rows = [
+        ("max |tau|", f"{summary['max_abs_tau']:.4g} N m"),
+        ("rms ||tau||", f"{summary['rms_tau']:.4g} N m"),
+        ("max task error", f"{summary['max_task_error']:.3e} m"),
+        ("final task error", f"{summary['final_task_error']:.3e} m"),
+        ("max |qdot|", f"{summary['max_abs_qdot']:.4g} rad/s"),
+        ("max cond(J M^(k-2) J^T)", f"{summary['max_cond']:.4g}"),
+        ("diverged", str(summary["diverged"]) + (f" ({summary['diverged_reason']})"
+                                                 if summary.get("diverged_reason") else "")),
+        ("simulated", f"{summary['t_end']:.3f} s in {summary['steps']} steps"),
+    ]
+    if "wall_s" in summary:
+        rows.append(("wall", f"{summary['wall_s']:.3f} s (rtf {summary['rtf']:.1f}x)"))
+    width = max(len(name) for name, _ in rows)
+    return "\n".join(f"  {name:<{width}}  {value}" for name, value in rows)
+
+
+def dump_json(obj: dict[str, Any]) -> str:
+    """One JSON object, non-finite floats made representable."""
+    return json.dumps({key: _json_value(value) for key, value in obj.items()})
+
+
+# --- redres sim --------------------------------------------------------------------------
+def _parse_set_at(texts: Sequence[str], dt: float) -> list[Any]:
+    from redres_core.params import parse_override
+    from redres_core.sim import Change
+    from redres_core.topics import dt_to_ns
+
+    changes = []
+    for text in texts:
+        when, _, override = text.partition("@")
+        if not override:
+            raise UsageError(f"--set-at '{text}' is not of the form T@name:=value")
+        try:
+            t = float(when)
+        except ValueError as err:
+            raise UsageError(f"--set-at '{text}': time '{when}' is not a number") from err
+        if not math.isfinite(t) or t < 0:
+            raise UsageError(f"--set-at '{text}': time must be finite and >= 0")
+        name, value = parse_override(override)
+        step = dt_to_ns(dt)
+        changes.append(Change(math.ceil(round(t * 1e9) / step) * step, name, value))
+    return changes
+
+
+def cmd_sim(args: argparse.Namespace) -> int:
+    """Run a scenario headless, print its summary, record its bag."""
+    from redres_core.params import load_scenario
+    from redres_core.sim import build, run_headless
+
+    from redres_tools.runbag import check_bag_target, default_bag_path, write_sim_bag
+
+    scenario = Path(args.scenario)
+    params = load_scenario(scenario, args.param)
+    build(params)                         # validate the model and sizes before any output
+    changes = _parse_set_at(args.set_at, float(params["dt"]))  # type: ignore[arg-type]
+    name = scenario.stem
+    bag: Path | None = None
+    if not args.no_bag:
+        bag = Path(args.out) if args.out else default_bag_path(name)
+        check_bag_target(bag)
+    run = run_headless(params, changes)
+    summary = run.summary()
+    summary["diverged_reason"] = run.diverged_reason
+    summary["scenario"] = name
+    if bag is not None:
+        write_sim_bag(run, bag, scenario=name)
+    summary["bag"] = str(bag) if bag is not None else None
+    if args.json:
+        print(dump_json(summary))
+    else:
+        print(f"redres sim: {name} (k = {params['k']}, gravity {params['gravity']}, "
+              f"damping {params['damping']}, pinv {params['pinv']})")
+        print(format_summary(summary))
+        print(f"  bag  {bag}" if bag is not None else "  bag  (not recorded)")
+    return EXIT_OK
+
+
+def _add_sim(sub: Any) -> None:
+    p = sub.add_parser("sim", help="run a scenario headless (no ROS graph) and record it",
+                       description="Run trajectory, controller and plant in one process, "
+                       "deterministically; print a summary and record a bag.")
+    p.add_argument("scenario", help="scenario params file (config/*.yaml)")
+    p.add_argument("-p", "--param", action="append", default=[], metavar="NAME:=VALUE",
+                   help="override a parameter (repeatable), e.g. -p k:=1")
+    p.add_argument("--set-at", action="append", default=[], metavar="T@NAME:=VALUE",
+                   help="change a runtime parameter at simulated time T [s], "
+                   "e.g. --set-at 2.5@k:=1 (recorded on /parameter_events)")
+    p.add_argument("--json", action="store_true", help="print one JSON object on stdout")
+    p.add_argument("--out", help="bag folder to create (default bags/<time>_<scenario>)")
+    p.add_argument("--no-bag", action="store_true", help="do not record a bag")
+    p.set_defaults(func=cmd_sim)
+
+
+# --- registry ----------------------------------------------------------------------------
+_EXTRA: list[Callable[[Any], None]] = []
+
+
+def register(adder: Callable[[Any], None]) -> Callable[[Any], None]:
+    """Decorator for modules that add a subcommand (imported in :func:`build_parser`)."""
+    _EXTRA.append(adder)
+    return adder
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The ``redres`` argument parser with every subcommand."""
+    parser = argparse.ArgumentParser(
+        prog="redres", description="Inertia-weighted redundancy resolution on ROS 2: "
+        "simulate, launch, retune, record and analyse.")
+    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+    _add_sim(sub)
+    _load_plugins()
+    for adder in _EXTRA:
+        adder(sub)
+    return parser
+
+
+_PLUGINS = ("launch", "paramcli", "analyze", "study", "play", "animate", "repair")
+
+
+def _load_plugins() -> None:
+    import importlib
+
+    for name in _PLUGINS:
+        try:
+            importlib.import_module(f"redres_tools.cmd_{name}")
+        except ModuleNotFoundError as err:
+            if err.name != f"redres_tools.cmd_{name}":
+                raise
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point of ``redres``; returns the process exit code."""
+    from redres_tools.bagio import BagError
+
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        return int(args.func(args))
+    except (RedresError, UsageError, BagError) as err:
+        print(f"redres {args.command}: error: {err}", file=sys.stderr)
+        return EXIT_USAGE
+    except RedresToolsError as err:
+        print(f"redres {args.command}: error: {err}", file=sys.stderr)
+        return getattr(err, "exit_code", EXIT_USAGE)
+    except KeyboardInterrupt:
+        print(f"redres {args.command}: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,120 @@
+"""Bag paths and the recording of a headless run with the ROS graph's topic contract.
+
+A headless :class:`redres_core.sim.SimRun` is written as the very messages the ROS graph
+publishes (docs/design.md), so that one analysis path serves both.
+"""
+
+from __future__ import annotations
+
+import datetime as _dt
+import os
+import shutil
+from collections.abc import Mapping
+from pathlib import Path
+
+from redres_core import topics
+from redres_core.params import ParamValue, to_params_yaml
+from redres_core.sim import SimRun
+
+from redres_tools import __version__, bagio
+from redres_tools.errors import RedresToolsError
+
+DEFAULT_BAG_ROOT = Path("bags")
+
+
+def default_bag_path(scenario: str, *, root: Path = DEFAULT_BAG_ROOT,
+                     now: _dt.datetime | None = None) -> Path:
+    """``bags/<YYYYmmdd-HHMMSS>_<scenario>``, with a numeric suffix if that exists."""
+    stamp = (now or _dt.datetime.now()).strftime("%Y%m%d-%H%M%S")
+    base = root / f"{stamp}_{scenario}"
+    path, n = base, 1
+    while path.exists() or path.with_name(f".{path.name}.partial").exists():
+        n += 1
+        path = base.with_name(f"{base.name}_{n}")
+    return path
+
+
+def check_bag_target(path: Path) -> None:
+    """Fail early if ``path`` exists or its parent cannot take a new bag.
+
+    Raises:
+        RedresToolsError: naming the path and the reason.
+    """
+    if path.exists():
+        raise RedresToolsError(f"bag '{path}' already exists; refusing to overwrite it")
+    parent = path.parent
+    try:
+        parent.mkdir(parents=True, exist_ok=True)
+    except OSError as err:
+        raise RedresToolsError(f"cannot create bag folder '{parent}': {err.strerror}") from err
+    if not os.access(parent, os.W_OK | os.X_OK):
+        raise RedresToolsError(f"bag folder '{parent}' is not writable")
+    free = shutil.disk_usage(parent).free
+    if free < 16 * 2**20:
+        raise RedresToolsError(f"bag folder '{parent}' has only {free // 1024} KiB free")
+
+
+def custom_data(params: Mapping[str, ParamValue], scenario: str,
+                source: str) -> dict[str, str]:
+    """The ``custom_data`` of a redres bag (docs/design.md)."""
+    return {
+        topics.META_PARAMS: to_params_yaml(params),
+        topics.META_SCENARIO: scenario,
+        topics.META_SOURCE: source,
+        topics.META_VERSION: __version__,
+    }
+
+
+def write_sim_bag(run: SimRun, path: Path, *, scenario: str) -> Path:
+    """Write a headless run as a bag at ``path`` (via ``<path>.partial``, renamed at the end).
+
+    Nothing is left under ``path`` if writing fails.
+    """
+    check_bag_target(path)
+    staging = path.with_name(f".{path.name}.partial")
+    if staging.exists():
+        shutil.rmtree(staging)
+    staging.mkdir()
+    tmp = staging / path.name      # the mcap file is named after the final folder name
+    joints = run.joint_names
+    fields = list(topics.CONTROLLER_STATE_FIELDS)
+    zeros = [0.0] * len(fields)
+    damping = 1.0 if run.params["damping"] else 0.0
+    gravity = 1.0 if run.params["gravity"] else 0.0
+    robust = 1.0 if run.params["pinv"] == "robust" else 0.0
+    changes = list(run.changes)
+    try:
+        with bagio.BagWriter(tmp, custom_data=custom_data(run.params, scenario, "sim"),
+                             flush_interval_s=None) as writer:
+            for topic in topics.STEP_TOPICS + (topics.PARAMETER_EVENTS,):
+                writer.add_topic(topic, topics.TOPIC_TYPES[topic])
+            for i in range(len(run.t_ns)):
+                t = int(run.t_ns[i])
+                while changes and changes[0].t_ns <= t:
+                    change = changes.pop(0)
+                    writer.write(topics.PARAMETER_EVENTS, t, bagio.parameter_event(
+                        t, "/redres_controller", {change.name: change.value}))
+                    if change.name == "damping":
+                        damping = 1.0 if change.value else 0.0
+                    elif change.name == "pinv":
+                        robust = 1.0 if change.value == "robust" else 0.0
+                writer.write(topics.CLOCK, t, bagio.clock(t))
+                writer.write(topics.JOINT_STATES, t, bagio.joint_state(
+                    t, joints, run.q[i], run.v[i], run.applied[i]))
+                writer.write(topics.REFERENCE, t, bagio.reference(
+                    t, run.rd[i], run.rd_dot[i], run.rd_ddot[i], float(run.s[i]),
+                    float(run.sdot[i])))
+                writer.write(topics.TORQUE, t, bagio.joint_state(
+                    t, joints, run.q[i], run.v[i], run.tau[i]))
+                values = [float(run.k[i]), float(run.cond[i]), float(run.task_error[i]),
+                          float(run.r[i][0]), float(run.r[i][1]), float(run.rdd_cmd[i][0]),
+                          float(run.rdd_cmd[i][1]), damping, gravity, robust,
+                          1.0 if run.saturated[i] else 0.0]
+                writer.write(topics.CONTROLLER_STATE, t, bagio.joint_state(
+                    t, fields, values, zeros, zeros))
+    except BaseException:
+        shutil.rmtree(staging, ignore_errors=True)
+        raise
+    tmp.rename(path)
+    staging.rmdir()
+    return path
