@@ -23,18 +23,32 @@ Two measurements, each between separate OS processes started with ``subprocess``
 
 Library use (same-process baseline for another benchmark)::
 
-    from bench_pingpong import pingpong_rate
-    rate = pingpong_rate('events', 2000, 160)          # round trips / s
+    from bench_pingpong import pingpong_rate, pingpong, lockstep
+    rate = pingpong_rate('events', 2000, 160)                  # round trips / s
+    rate = pingpong_rate('events', 2000, 160, affinity='split')  # stabler figure
+    res = lockstep('events', 2000, 161, wait='callback', traj=True)  # dict, res['rate']
 
-CLI::
+CLI (about 6 min for ``--all --repeat 5`` on 2 cores)::
 
-    python bench/bench_pingpong.py                     # full pingpong matrix
+    python bench/bench_pingpong.py                     # pingpong matrix (+ CPU pinning rows)
     python bench/bench_pingpong.py --lockstep          # lockstep matrix
-    python bench/bench_pingpong.py --all --repeat 3
+    python bench/bench_pingpong.py --all --repeat 5 --affinity split --json out.json
 
-Every child gets ``ROS_DOMAIN_ID=<domain_id>`` and
-``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST``; every child is killed in a ``finally``.
-Each run is bounded by ``max_seconds`` of measurement (plus start-up, ~1 s).
+Every child gets ``ROS_DOMAIN_ID=<domain_id>`` (lockstep uses ``domain_id + 1``) and
+``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST``; children are stopped with SIGTERM, then
+SIGKILL, in a ``finally``. Each run is bounded by ``max_seconds`` of measurement plus
+start-up (~0.5-3 s); a stalled run fails after ``max_seconds + 30`` s.
+
+Pitfalls this file works around (details in docs/notes/ros-transport.md):
+
+* ``EventsExecutor.spin()`` / ``spin_once()`` / ``spin_until_future_complete()`` without a
+  timeout never run a callback with these wheels: always pass ``timeout_sec``.
+* A message published right after ``get_subscription_count() >= 1`` between freshly
+  started processes is sometimes lost (volatile durability): the ping and step 0 of
+  the lockstep are re-sent until answered.
+* Fast DDS may print errors on *stdout*: results are read from the last JSON line.
+* Run-to-run spread is +-30 % with free scheduling on 2 cores; ``affinity='split'`` pins
+  the processes to alternate CPUs and is both faster and stabler.
 """
 
 from __future__ import annotations
@@ -561,7 +575,7 @@ def _child_controller(cfg: Dict[str, Any]) -> Dict[str, Any]:
     cpu = _CpuWindow()
     refs: Dict[int, Any] = {}
     pending: Dict[int, Any] = {}
-    st = dict(count=0, waited_for_ref=0)
+    st = dict(count=0, waited_for_ref=0, n_js=0, n_ref=0)
     out = JointState()
     out.name = list(JOINTS)
 
@@ -577,6 +591,7 @@ def _child_controller(cfg: Dict[str, Any]) -> Dict[str, Any]:
             cpu.mark()
 
     def on_js(m) -> None:
+        st['n_js'] += 1
         t_ns = _stamp_ns(m.header.stamp)
         simcheck.check(t_ns, dt_ns)
         if not cfg['traj']:
@@ -588,6 +603,7 @@ def _child_controller(cfg: Dict[str, Any]) -> Dict[str, Any]:
             pending[t_ns] = m
 
     def on_ref(r) -> None:
+        st['n_ref'] += 1
         t_ns = _stamp_ns(r.header.stamp)
         if t_ns in pending:
             answer(pending.pop(t_ns), r)
@@ -601,7 +617,8 @@ def _child_controller(cfg: Dict[str, Any]) -> Dict[str, Any]:
     ex.add_node(node)
     _wait_until(ex, lambda: pub.get_subscription_count() >= 1)
     _spin_until_shutdown(ex)
-    res = dict(count=st['count'], waited_for_ref=st['waited_for_ref'], cpu_s=cpu.seconds())
+    res = dict(count=st['count'], waited_for_ref=st['waited_for_ref'], n_js=st['n_js'],
+               n_ref=st['n_ref'], cpu_s=cpu.seconds())
     res.update(simcheck.result())
     return res
 

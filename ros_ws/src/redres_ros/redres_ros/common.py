@@ -22,14 +22,24 @@ import rclpy
 from builtin_interfaces.msg import Time
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
+from rclpy.task import Future
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from redres_core.errors import RedresError
 from sensor_msgs.msg import JointState
 
-#: QoS of every redres topic: nothing dropped, nothing replayed to late joiners.
+#: QoS of every redres step topic: reliable, KEEP_ALL, TRANSIENT_LOCAL. Transient-local
+#: because with volatile durability a message published as soon as the *writer* sees its
+#: reader can still be lost while the reader has not matched the writer yet (11 of 30
+#: fresh lockstep start-ups lost a step-0 message, docs/notes/ros-transport.md §6); a
+#: transient-local reader gets it from the writer's history when it matches. Volatile
+#: readers (a viewer) stay compatible and simply see live data.
 RELIABLE_ALL = QoSProfile(history=HistoryPolicy.KEEP_ALL, depth=1,
                           reliability=ReliabilityPolicy.RELIABLE,
-                          durability=DurabilityPolicy.VOLATILE)
+                          durability=DurabilityPolicy.TRANSIENT_LOCAL)
+
+#: spin timeout [s]: the EventsExecutor never runs a callback when spun without one
+#: (docs/notes/ros-transport.md, pitfall 1)
+SPIN_TIMEOUT_S = 0.5
 
 #: exit codes of the node executables
 EXIT_OK, EXIT_CONFIG, EXIT_TIMEOUT, EXIT_FAILED = 0, 2, 3, 1
@@ -115,7 +125,12 @@ class Throttle:
 
 
 def make_executor() -> rclpy.executors.Executor:
-    """The EventsExecutor (about 3x the SingleThreadedExecutor's rate here)."""
+    """The EventsExecutor (about 3x the SingleThreadedExecutor's rate here).
+
+    ``REDRES_EXECUTOR=single`` selects rclpy's SingleThreadedExecutor instead.
+    """
+    if os.environ.get("REDRES_EXECUTOR", "events") == "single":
+        return rclpy.executors.SingleThreadedExecutor()
     from rclpy.experimental import EventsExecutor
 
     return EventsExecutor()
@@ -138,12 +153,12 @@ def run_node(name: str, factory: Callable[[], Node],
         executor = make_executor()
         executor.add_node(node)
         done = getattr(node, "done", None)
-        if done is not None:
-            executor.spin_until_future_complete(done)
-            if done.done():
-                code = int(done.result())
-        else:
-            executor.spin()
+        if done is None:
+            done = Future()
+        while rclpy.ok() and not done.done():
+            executor.spin_until_future_complete(done, timeout_sec=SPIN_TIMEOUT_S)
+        if done.done():
+            code = int(done.result())
     except (KeyboardInterrupt, ExternalShutdownException):
         code = EXIT_OK
         if node is not None and hasattr(node, "stats") and not node.stats.exit_reason:

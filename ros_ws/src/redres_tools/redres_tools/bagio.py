@@ -192,8 +192,8 @@ def qos_profiles_yaml(
     return yaml.safe_dump([profile], sort_keys=False, default_flow_style=False).strip()
 
 
-#: QoS of every redres topic per docs/design.md: reliable, KEEP_ALL, volatile.
-REDRES_QOS_PROFILES: str = qos_profiles_yaml()
+#: QoS of every redres topic per docs/design.md: reliable, KEEP_ALL, transient-local.
+REDRES_QOS_PROFILES: str = qos_profiles_yaml(durability="transient_local")
 
 
 _Loader = getattr(yaml, "CSafeLoader", yaml.SafeLoader)
