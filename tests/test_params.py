@@ -132,16 +132,12 @@ def test_unknown_override_names_it_in_load_scenario():
     assert err.value.name == "kpp" and "kpp" in str(err.value)
 
 
-@pytest.mark.xfail(strict=True, raises=ConfigError,
-                   reason="BUG: PyYAML (YAML 1.1) reads '1e3' as a string; "
-                   "ROS 2 (rcl) reads `-p k:=1e3` as the double 1000.0")
 def test_override_exponent_without_dot_is_a_double_like_ros():
-    assert P.parse_override("k:=1e3") == ("k", 1000.0)
+    # PyYAML alone (YAML 1.1) reads '1e1' as a string; ROS 2 (rcl) reads a double
+    assert P.parse_override("k:=1e1") == ("k", 10.0)
+    assert P.parse_override("tau_bound:=1e301") == ("tau_bound", 1e301)
 
 
-@pytest.mark.xfail(strict=True, raises=ConfigError,
-                   reason="BUG: PyYAML (YAML 1.1) reads `dt: 5e-4` in a "
-                   "params file as a string; ROS 2 (rcl) reads it as a double")
 def test_params_file_exponent_without_dot_is_a_double_like_ros(tmp_path):
     file = tmp_path / "s.yaml"
     file.write_text("/**:\n  ros__parameters:\n    dt: 5e-4\n")

@@ -99,7 +99,7 @@ class LawConfig:
                    regularization=float(params["regularization"]))  # type: ignore[arg-type]
 
 
-@dataclass
+@dataclass(slots=True)
 class Reference:
     """Desired task motion at one instant.
 
@@ -115,7 +115,7 @@ class Reference:
     sdot: float = 0.0
 
 
-@dataclass
+@dataclass(slots=True)
 class LawOutput:
     """Result of one evaluation of the law.
 
@@ -136,7 +136,7 @@ class LawOutput:
     sigma_ratio: float
 
 
-@dataclass
+@dataclass(slots=True)
 class WeightedPinv:
     """J# with its diagnostics: ``J_sharp`` (nv x ntask) and ``cond`` of J M^(k-2) J^T."""
 
@@ -261,6 +261,7 @@ class Controller:
         Raises:
             LawError: non-finite state.
         """
-        if not (np.isfinite(q).all() and np.isfinite(v).all()):
+        # one dot product per vector: NaN/inf propagate (so does an overflow past 1e154)
+        if not math.isfinite(q @ q + v @ v):
             raise LawError(f"non-finite state q={q}, v={v}")
         return compute_torque(self.robot.terms(q, v), v, ref, self.cfg)

@@ -94,7 +94,7 @@ def planar_arm_urdf(arm: ArmParams, *, name: str = "redres_planar_arm") -> str:
     return "\n".join(parts)
 
 
-@dataclass
+@dataclass(slots=True)
 class Terms:
     """Everything the law needs at one state (q, v), in SI units.
 

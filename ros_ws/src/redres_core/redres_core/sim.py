@@ -20,7 +20,7 @@ import numpy as np
 
 from redres_core.errors import ConfigError, LawError
 from redres_core.integrator import get_integrator
-from redres_core.law import Controller, LawConfig, LawOutput
+from redres_core.law import Controller, LawConfig, LawOutput, Reference
 from redres_core.metrics import summarize
 from redres_core.model import FloatArray, Robot, robot_from_params
 from redres_core.params import ParamValue, check_lengths, coerce
@@ -70,6 +70,13 @@ class Plant:
             return tau, False
         clipped = np.clip(tau, -self.limits, self.limits)
         return clipped, bool((clipped != tau).any())
+
+    def step_free(self, tau: FloatArray) -> bool:
+        """Apply tau [N m], known to be within every limit, over one step; return False."""
+        self.q, self.v = self._step(self.robot, self.q, self.v, tau, self.dt)
+        self.applied = tau
+        self.step_index += 1
+        return False
 
     def step(self, tau: FloatArray, peak: float | None = None) -> bool:
         """Apply tau [N m] (saturated) over one step; return whether it saturated."""
@@ -182,14 +189,17 @@ def run_headless(params: Mapping[str, ParamValue],
     steps = n_steps(params)
     pending = sorted(changes, key=lambda c: c.t_ns)
     applied_changes: list[Change] = []
-    nv, nt, rows = robot.nv, robot.ntask, steps + 1
-    t_ns = np.zeros(rows, dtype=np.int64)
-    q, v, tau, applied = (np.zeros((rows, nv)) for _ in range(4))
-    rd, rd_dot, rd_ddot, r, rdd = (np.zeros((rows, nt)) for _ in range(5))
-    s, sdot, cond, err, kcol = (np.zeros(rows) for _ in range(5))
-    sat = np.zeros(rows, dtype=bool)
+    rows = steps + 1
+    # per-step records appended to lists (cheaper than row writes), stacked at the end
+    rec_t: list[int] = []
+    rec_state: list[tuple[FloatArray, FloatArray, FloatArray]] = []
+    rec_ref: list[Reference] = []
+    rec_k: list[float] = []
+    rec_out: list[LawOutput | None] = []
+    rec_sat: list[bool] = []
     diverged, reason = False, ""
-    last = -1
+    # |tau| below this needs neither saturation nor a divergence check: compare ||tau||^2
+    quiet2 = min(plant.limit_min, tau_bound) ** 2
     start = time.perf_counter()
     for i in range(rows):
         now = plant.t_ns
@@ -200,43 +210,62 @@ def run_headless(params: Mapping[str, ParamValue],
                                                         change.value)
             elif change.name == "tau_bound":
                 tau_bound = float(coerce("tau_bound", change.value))  # type: ignore[arg-type]
+                quiet2 = min(plant.limit_min, tau_bound) ** 2
             else:
                 raise ConfigError(f"parameter '{change.name}' cannot change during a run",
                                   name=change.name)
             applied_changes.append(Change(now, change.name, change.value))
         ref = trajectory.sample(ns_to_s(now))
-        t_ns[i] = now
-        q[i], v[i], applied[i] = plant.q, plant.v, plant.applied
-        rd[i], rd_dot[i], rd_ddot[i], s[i], sdot[i] = (ref.rd, ref.rd_dot, ref.rd_ddot,
-                                                       ref.s, ref.sdot)
-        kcol[i] = controller.cfg.k
+        rec_t.append(now)
+        rec_state.append((plant.q, plant.v, plant.applied))
+        rec_ref.append(ref)
+        rec_k.append(controller.cfg.k)
         try:
             out: LawOutput = controller.step(plant.q, plant.v, ref)
         except LawError as exc:
-            diverged, reason, last = True, f"law failed at t={ns_to_s(now):.4f} s: {exc}", i
-            tau[i] = np.nan
-            cond[i] = err[i] = np.nan
+            diverged, reason = True, f"law failed at t={ns_to_s(now):.4f} s: {exc}"
+            rec_out.append(None)
+            rec_sat.append(False)
             break
-        tau[i], r[i], rdd[i], cond[i], err[i] = (out.tau, out.r, out.rdd_cmd, out.cond,
-                                                 out.task_error)
-        last = i
-        peak = float(np.abs(out.tau).max())
-        if not math.isfinite(peak) or peak > tau_bound:
-            diverged = True
-            reason = (f"|tau| = {peak:.4g} N m > tau_bound {tau_bound:.4g} at "
-                      f"t = {ns_to_s(now):.4f} s" if math.isfinite(peak)
-                      else f"non-finite torque at t = {ns_to_s(now):.4f} s")
-            break
+        rec_out.append(out)
+        tau = out.tau
+        if tau @ tau <= quiet2:                # the common case: one dot product
+            peak = None
+        else:
+            peak = float(np.abs(tau).max())
+            if not math.isfinite(peak) or peak > tau_bound:
+                diverged = True
+                reason = (f"|tau| = {peak:.4g} N m > tau_bound {tau_bound:.4g} at "
+                          f"t = {ns_to_s(now):.4f} s" if math.isfinite(peak)
+                          else f"non-finite torque at t = {ns_to_s(now):.4f} s")
+                rec_sat.append(False)
+                break
         if i == rows - 1:
-            sat[i] = plant.saturate(out.tau, peak)[1]
+            rec_sat.append(plant.saturate(tau, peak)[1] if peak is not None else False)
             break
         # a non-finite state after this step makes the next controller.step raise LawError
-        sat[i] = plant.step(out.tau, peak)
+        rec_sat.append(plant.step(tau, peak) if peak is not None else plant.step_free(tau))
     wall = time.perf_counter() - start
-    n = last + 1
-    return SimRun(params=dict(params), joint_names=list(robot.joint_names), t_ns=t_ns[:n],
-                  q=q[:n], v=v[:n], tau=tau[:n], applied=applied[:n], rd=rd[:n],
-                  rd_dot=rd_dot[:n], rd_ddot=rd_ddot[:n], s=s[:n], sdot=sdot[:n], r=r[:n],
-                  rdd_cmd=rdd[:n], cond=cond[:n], task_error=err[:n], k=kcol[:n],
-                  saturated=sat[:n], diverged=diverged, diverged_reason=reason,
+    nv, nt, n = robot.nv, robot.ntask, len(rec_t)
+    nan_v, nan_t = np.full(nv, np.nan), np.full(nt, np.nan)
+    outs = [o if o is not None else LawOutput(nan_v, math.nan, nan_t, nan_t, math.nan,
+                                              math.nan) for o in rec_out]
+
+    def stack(values: list[Any], width: int) -> FloatArray:
+        return np.array(values, dtype=float).reshape(n, width)
+
+    return SimRun(params=dict(params), joint_names=list(robot.joint_names),
+                  t_ns=np.array(rec_t, dtype=np.int64),
+                  q=stack([x[0] for x in rec_state], nv), v=stack([x[1] for x in rec_state], nv),
+                  tau=stack([o.tau for o in outs], nv),
+                  applied=stack([x[2] for x in rec_state], nv),
+                  rd=stack([x.rd for x in rec_ref], nt), rd_dot=stack([x.rd_dot for x in rec_ref], nt),
+                  rd_ddot=stack([x.rd_ddot for x in rec_ref], nt),
+                  s=np.array([x.s for x in rec_ref], dtype=float),
+                  sdot=np.array([x.sdot for x in rec_ref], dtype=float),
+                  r=stack([o.r for o in outs], nt), rdd_cmd=stack([o.rdd_cmd for o in outs], nt),
+                  cond=np.array([o.cond for o in outs], dtype=float),
+                  task_error=np.array([o.task_error for o in outs], dtype=float),
+                  k=np.array(rec_k, dtype=float), saturated=np.array(rec_sat, dtype=bool),
+                  diverged=diverged, diverged_reason=reason,
                   wall_s=wall, changes=applied_changes)

@@ -71,11 +71,14 @@ class LinearPath:
     start: FloatArray
     end: FloatArray
 
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "_delta", self.end - self.start)
+
     def r(self, s: float) -> FloatArray:
-        return self.start + s * (self.end - self.start)
+        return self.start + s * self._delta  # type: ignore[attr-defined]
 
     def dr(self, s: float) -> FloatArray:
-        return self.end - self.start
+        return self._delta.copy()  # type: ignore[attr-defined]
 
     def ddr(self, s: float) -> FloatArray:
         return 0.0 * self.start
