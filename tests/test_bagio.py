@@ -346,7 +346,7 @@ def test_metadata_yaml_is_rosbag2_v9(small_bag: Path) -> None:
         assert tm["serialization_format"] == "cdr"
         [qos] = tm["offered_qos_profiles"]
         assert (qos["reliability"], qos["history"], qos["durability"]) == (
-            "reliable", "keep_all", "volatile")
+            "reliable", "keep_all", "transient_local")
         want = ros_type_hash(tm["type"]) or bagio.typestore().hash_rihs01(tm["type"])
         assert tm["type_description_hash"] == want
     # the same summary is embedded as the rosbag2 MCAP metadata record

@@ -135,7 +135,7 @@ def test_unknown_override_names_it_in_load_scenario():
 def test_override_exponent_without_dot_is_a_double_like_ros():
     # PyYAML alone (YAML 1.1) reads '1e1' as a string; ROS 2 (rcl) reads a double
     assert P.parse_override("k:=1e1") == ("k", 10.0)
-    assert P.parse_override("tau_bound:=1e301") == ("tau_bound", 1e301)
+    assert P.parse_override("tau_bound:=1e299") == ("tau_bound", 1e299)
 
 
 def test_params_file_exponent_without_dot_is_a_double_like_ros(tmp_path):

@@ -1,0 +1,259 @@
+"""The recorder (`python -m redres_tools.recorder`) with real processes on its own
+ROS_DOMAIN_ID: a tiny publisher plays a few steps of the topic contract, the bag opens
+with bagio.read_bag, rosbags' AnyReader and mcap, log time = the message stamp, and the
+bag survives SIGINT (complete), expected counts (waits for them) and SIGKILL (repairable
+without loss once flushed)."""
+
+from __future__ import annotations
+
+import json
+import signal
+import textwrap
+import time
+
+import numpy as np
+import pytest
+from redres_core import topics as T
+from rosutil import PYTHON, Procs, domain, python_child, ros_env, wait_until
+
+from redres_tools import bagio
+from redres_tools.recorder import stamp_ns
+
+N = 200
+
+# Publishes N steps of /clock, /joint_states, /redres/reference, /redres/torque,
+# /redres/controller_state (t_i = i ms), one parameter change, one declaration-only
+# event, one /diagnostics message stamped with wall-clock time. argv: N, delay_s per step.
+PUBLISHER = textwrap.dedent("""
+    import sys, time
+    import rclpy
+    from rclpy.node import Node
+    from rclpy.qos import (DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy,
+                           qos_profile_parameter_events)
+    from builtin_interfaces.msg import Time
+    from rosgraph_msgs.msg import Clock
+    from sensor_msgs.msg import JointState
+    from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
+    from rcl_interfaces.msg import ParameterEvent, Parameter, ParameterValue
+    from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+    n_steps, delay = int(sys.argv[1]), float(sys.argv[2])
+    rclpy.init()
+    node = Node("tiny_graph")
+    qos = QoSProfile(history=HistoryPolicy.KEEP_ALL, reliability=ReliabilityPolicy.RELIABLE,
+                     durability=DurabilityPolicy.VOLATILE)
+    pubs = {t: node.create_publisher(c, t, qos) for t, c in (
+        ("/clock", Clock), ("/joint_states", JointState), ("/redres/reference", JointTrajectory),
+        ("/redres/torque", JointState), ("/redres/controller_state", JointState),
+        ("/diagnostics", DiagnosticArray))}
+    pe = node.create_publisher(ParameterEvent, "/parameter_events", qos_profile_parameter_events)
+    deadline = time.monotonic() + 30
+    while any(p.get_subscription_count() < 1 for p in list(pubs.values()) + [pe]):
+        if time.monotonic() > deadline:
+            sys.exit("no recorder")
+        time.sleep(0.01)
+    time.sleep(0.2)
+    def stamp(i):
+        return Time(sec=i // 1000, nanosec=(i % 1000) * 1000000)
+    def js(i, names, base):
+        m = JointState(); m.header.stamp = stamp(i); m.name = names
+        m.position = [base + i, 0.5, 0.25]; m.velocity = [0.1, 0.2, 0.3]; m.effort = [1.0, 2.0, 3.0]
+        return m
+    for i in range(n_steps):
+        pubs["/clock"].publish(Clock(clock=stamp(i)))
+        pubs["/joint_states"].publish(js(i, ["joint1", "joint2", "joint3"], 0.0))
+        r = JointTrajectory(); r.header.stamp = stamp(i); r.joint_names = ["x", "y"]
+        p = JointTrajectoryPoint(); p.positions = [1.0 * i, 2.0]; p.velocities = [0.0, 0.0]
+        p.accelerations = [0.0, 0.0]; p.effort = [0.5, 0.1]
+        p.time_from_start.sec = i // 1000; p.time_from_start.nanosec = (i % 1000) * 1000000
+        r.points = [p]
+        pubs["/redres/reference"].publish(r)
+        pubs["/redres/torque"].publish(js(i, ["joint1", "joint2", "joint3"], 100.0))
+        pubs["/redres/controller_state"].publish(js(i, ["a", "b", "c"], 200.0))
+        if i == n_steps // 2:
+            ev = ParameterEvent(); ev.stamp = stamp(i); ev.node = "/tiny_graph"
+            ev.changed_parameters = [Parameter(name="k", value=ParameterValue(type=3, double_value=1.5))]
+            pe.publish(ev)
+            ev2 = ParameterEvent(); ev2.stamp = stamp(i); ev2.node = "/some_tool"
+            ev2.new_parameters = [Parameter(name="use_sim_time", value=ParameterValue(type=1))]
+            pe.publish(ev2)
+            d = DiagnosticArray(); d.header.stamp = node.get_clock().now().to_msg()
+            d.status = [DiagnosticStatus(level=b"\\x00", name="tiny", message="ok")]
+            pubs["/diagnostics"].publish(d)
+        if delay:
+            time.sleep(delay)
+    print("published", flush=True)
+    time.sleep(float(sys.argv[3]) if len(sys.argv) > 3 else 0.5)
+""")
+
+
+def test_stamp_is_first_in_every_contract_type():
+    """The first 8 bytes after the CDR header are int32 sec + uint32 nanosec, for every
+    type the recorder records (header.stamp, Clock.clock, ParameterEvent.stamp)."""
+    from rclpy.serialization import serialize_message
+
+    from redres_tools.recorder import message_class
+
+    for topic, msgtype in T.TOPIC_TYPES.items():
+        msg = message_class(msgtype)()
+        stamp = msg.header.stamp if hasattr(msg, "header") else (
+            msg.clock if hasattr(msg, "clock") else msg.stamp)
+        stamp.sec, stamp.nanosec = 12, 345_678_901
+        if hasattr(msg, "name"):
+            msg.name = ["joint1"]
+        data = serialize_message(msg)
+        assert stamp_ns(data) == 12_345_678_901, (topic, msgtype)
+    with pytest.raises(ValueError):
+        stamp_ns(b"\x01\x00\x00\x00" + bytes(8))
+    assert stamp_ns(b"\x00\x00\x00\x00" + (7).to_bytes(4, "big") + (9).to_bytes(4, "big")) \
+        == 7_000_000_009  # big-endian CDR
+
+
+def _start_recorder(procs: Procs, env: dict[str, str], tmp, name: str = "rec",
+                    expected: bool = False):
+    bag = tmp / f"{name}_bag"
+    custom = tmp / "custom.json"
+    custom.write_text(json.dumps({T.META_SCENARIO: "tiny", T.META_SOURCE: "test"}))
+    ready = tmp / f"{name}.ready"
+    args = [PYTHON, "-m", "redres_tools.recorder", "--out", str(bag), "--custom-data-file",
+            str(custom), "--ready-file", str(ready), "--counts-file", str(tmp / f"{name}.counts")]
+    if expected:
+        args += ["--expected-file", str(tmp / f"{name}.expected")]
+    child = procs.start(name, args, env)
+    wait_until(lambda: ready.exists() or child.poll() is not None, 30, "recorder ready")
+    assert child.poll() is None, child.logs()
+    return child, bag
+
+
+def test_records_tiny_graph(tmp_path):
+    with domain() as dom, Procs(tmp_path) as procs:
+        env = ros_env(dom)
+        rec, bag = _start_recorder(procs, env, tmp_path)
+        pub = procs.start("pub", python_child(PUBLISHER) + [str(N), "0"], env)
+        wait_until(lambda: "published" in pub.stdout() or pub.poll() is not None, 60,
+                   "publisher done")
+        assert "published" in pub.stdout(), pub.logs()
+        time.sleep(0.3)
+        assert procs.stop(rec, signal.SIGINT, grace=10) == 0, rec.logs()
+        report = rec.last_json()
+        assert report == json.loads((tmp_path / "rec.counts").read_text())
+    counts = report["counts"]
+    for topic in T.STEP_TOPICS:
+        assert counts[topic] == N, (topic, report)
+    assert counts[T.PARAMETER_EVENTS] == 1 and report["skipped"][T.PARAMETER_EVENTS] == 1
+    assert counts[T.DIAGNOSTICS] == 1 and report["restamped"][T.DIAGNOSTICS] == 1
+
+    assert bagio.is_complete(bag)
+    data = bagio.read_bag(bag)
+    assert data.custom_data[T.META_SCENARIO] == "tiny"
+    want_t = np.arange(N, dtype=np.int64) * 1_000_000
+    assert np.array_equal(data.joint_states.t_ns, want_t)
+    assert np.array_equal(data.joint_states.position[:, 0], np.arange(N, dtype=float))
+    assert np.array_equal(data.torque.position[:, 0], 100.0 + np.arange(N))
+    assert np.array_equal(data.reference.rd[:, 0], np.arange(N, dtype=float))
+    assert data.controller_state.fields == ["a", "b", "c"]
+    assert data.parameter_events == [(N // 2 * 1_000_000, "/tiny_graph", {"k": 1.5})]
+    assert data.start_ns == 0 and data.end_ns == (N - 1) * 1_000_000
+
+    # rosbags AnyReader: log time == stamp for every message (the wall-stamped diagnostics
+    # message is logged at the last /clock seen)
+    from rosbags.highlevel import AnyReader
+
+    with AnyReader([bag]) as reader:
+        assert {c.topic for c in reader.connections} == set(T.TOPIC_TYPES)
+        n = 0
+        for conn, t_log, raw in reader.messages():
+            if conn.topic == T.DIAGNOSTICS:
+                assert t_log <= (N - 1) * 1_000_000
+            else:
+                assert t_log == stamp_ns(raw), conn.topic
+            n += 1
+        assert n == 5 * N + 2
+
+    # mcap with the ROS 2 decoder
+    from mcap.reader import make_reader
+    from mcap_ros2.decoder import DecoderFactory
+
+    with open(bag / f"{bag.name}_0.mcap", "rb") as fh:
+        reader = make_reader(fh, decoder_factories=[DecoderFactory()])
+        clocks = [(m.log_time, d.clock.sec * 10**9 + d.clock.nanosec)
+                  for _, _, m, d in reader.iter_decoded_messages(topics=[T.CLOCK])]
+    assert [a for a, _ in clocks] == [b for _, b in clocks] == want_t.tolist()
+
+
+def test_waits_for_expected_counts(tmp_path):
+    """SIGINT while messages are still coming: the recorder keeps them all (expected file)."""
+    with domain() as dom, Procs(tmp_path) as procs:
+        env = ros_env(dom)
+        rec, bag = _start_recorder(procs, env, tmp_path, expected=True)
+        (tmp_path / "rec.expected").write_text(json.dumps({t: N for t in T.STEP_TOPICS}))
+        pub = procs.start("pub", python_child(PUBLISHER) + [str(N), "0.004"], env)
+        # as soon as the first messages are in (bag grows), interrupt the recorder
+        mcap = bag / f"{bag.name}_0.mcap"
+        size0 = mcap.stat().st_size
+        wait_until(lambda: mcap.stat().st_size > size0 or pub.poll() is not None, 60,
+                   "first flush")
+        t0 = time.monotonic()
+        rec.signal(signal.SIGINT)
+        assert rec.wait(15) == 0, rec.logs()
+        assert time.monotonic() - t0 < 5.0
+        assert "published" in pub.stdout() or pub.poll() is None, pub.logs()
+    report = rec.last_json()
+    assert all(report["counts"][t] == N for t in T.STEP_TOPICS), report
+    assert bagio.is_complete(bag)
+
+
+def test_sigkill_keeps_flushed_data(tmp_path):
+    """SIGKILL after an idle second: the periodic flush had written everything; the bag is
+    incomplete (no footer) and `repair_bag` recovers every message."""
+    with domain() as dom, Procs(tmp_path) as procs:
+        env = ros_env(dom)
+        rec, bag = _start_recorder(procs, env, tmp_path)
+        pub = procs.start("pub", python_child(PUBLISHER) + [str(N), "0", "3"], env)
+        wait_until(lambda: "published" in pub.stdout() or pub.poll() is not None, 60,
+                   "publisher done")
+        time.sleep(1.2)  # > flush period with no new messages
+        rec.signal(signal.SIGKILL)
+        rec.wait(10)
+    assert not bagio.is_complete(bag)
+    with pytest.raises(bagio.BagFormatError, match="incomplete"):
+        bagio.read_bag(bag)
+    report = bagio.repair_bag(bag)
+    for topic in T.STEP_TOPICS:
+        assert report.recovered[topic] == N, report
+    assert bagio.read_bag(bag).counts[T.CLOCK] == N
+
+
+def test_recorder_in_process(tmp_path):
+    """`Recorder` is importable and usable in-process (own context, EventsExecutor)."""
+    import rclpy
+    from rclpy.node import Node
+    from rosgraph_msgs.msg import Clock
+
+    from redres_tools.recorder import Recorder, _make_executor
+
+    with domain() as dom:
+        ctx = rclpy.Context()
+        rclpy.init(context=ctx, domain_id=dom)
+        try:
+            rec = Recorder(tmp_path / "bag", {"redres.scenario": "inproc"}, context=ctx,
+                           topic_types={T.CLOCK: T.TOPIC_TYPES[T.CLOCK]})
+            node = Node("inproc_pub", context=ctx)
+            pub = node.create_publisher(Clock, T.CLOCK, 10)
+            ex = _make_executor(ctx)
+            ex.add_node(rec.node)
+            ex.add_node(node)
+            wait_until(lambda: pub.get_subscription_count() >= 1, 10, "match")
+            for i in range(20):
+                msg = Clock()
+                msg.clock.nanosec = i * 1000
+                pub.publish(msg)
+            deadline = time.monotonic() + 10
+            while rec.counts[T.CLOCK] < 20 and time.monotonic() < deadline:
+                ex.spin_once(timeout_sec=0.05)
+            ex.shutdown()
+            node.destroy_node()
+            rec.close()
+        finally:
+            rclpy.shutdown(context=ctx)
+    assert rec.counts[T.CLOCK] == 20
+    assert bagio.is_complete(tmp_path / "bag")
