@@ -133,3 +133,8 @@ fi
 for exe in redres redres_traj redres_controller redres_sim; do
     [ -x "$VENV/bin/$exe" ] || die "$VENV/bin/$exe missing after install (rerun with REDRES_VENV_REBUILD=1)"
 done
+
+# Compile the numba kernels of redres_core once (cached in its __pycache__; ~10 s the
+# first time, <1 s after), so no node pays for it at its first control step.
+"$VENV/bin/python" -c "from redres_core import _kernels; _kernels.warmup()" \
+    || die "redres_core kernels failed to compile"

@@ -27,6 +27,7 @@ setup(
         'pin',
         'PyYAML',
         'scipy',
+        'numba',
     ],
     python_requires='>=3.10',
     zip_safe=True,

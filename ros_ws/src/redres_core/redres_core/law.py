@@ -50,6 +50,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.linalg import lapack
 
+from redres_core import _kernels
 from redres_core.errors import LawError
 from redres_core.model import FloatArray, Robot, Terms
 
@@ -180,6 +181,10 @@ def weighted_pinv(J: FloatArray, M: FloatArray, k: float, *,  # noqa: N803
         LawError: unknown method or a LAPACK failure.
     """
     w, U = eig_sym(M) if eig is None else eig  # noqa: N806
+    if method == "robust" and _kernels.JIT:
+        J_sharp, cond, ratio = _kernels.robust_pinv(J, w, U, float(k),  # noqa: N806
+                                                     float(regularization))
+        return WeightedPinv(J_sharp, float(cond), float(ratio))
     p = 0.5 * (k - 2.0)
     if p >= 0.0:                      # order the eigenpairs so that D decreases from 1
         w, U = w[::-1], U[:, ::-1]  # noqa: N806
@@ -228,6 +233,15 @@ def compute_torque(terms: Terms, v: FloatArray, ref: Reference,
         cfg: gains and switches.
     """
     M, J = terms.M, terms.J  # noqa: N806
+    if cfg.pinv == "robust":
+        tau, cond, ratio, rdd_cmd, task_error, ok = _kernels.robust_torque(
+            M, terms.nle, terms.r, J, terms.dJv, v, ref.rd, ref.rd_dot, ref.rd_ddot,
+            float(cfg.k), cfg.kp, cfg.kd, cfg.kd_null, bool(cfg.damping),
+            float(cfg.regularization))
+        if not ok:
+            raise LawError(f"M is not symmetric positive definite: {M}")
+        return LawOutput(tau=tau, cond=float(cond), rdd_cmd=rdd_cmd, r=terms.r,
+                         task_error=float(task_error), sigma_ratio=float(ratio))
     w, U = eig = eig_sym(M)  # noqa: N806
     pinv = weighted_pinv(J, M, cfg.k, method=cfg.pinv, regularization=cfg.regularization,
                          eig=eig)
@@ -254,6 +268,7 @@ class Controller:
     def __init__(self, robot: Robot, cfg: LawConfig) -> None:
         self.robot = robot
         self.cfg = cfg
+        _kernels.warmup()
 
     def step(self, q: FloatArray, v: FloatArray, ref: Reference) -> LawOutput:
         """Torque for state (q [rad], v [rad/s]) and reference ``ref``.
