@@ -185,4 +185,7 @@ def main(argv: Sequence[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    # run the canonical module, where the plugins register (not this __main__ copy)
+    from redres_tools.cli import main as _main
+
+    sys.exit(_main())
