@@ -188,6 +188,8 @@ def test_swap_k_mid_run(tmp_path):
     assert k[0] == 2.0 and k[-1] == 1.0 and 0 < j < len(k) - 1
     events = [e for e in data.parameter_events if e[1] == "/redres_controller"]
     assert [e[2] for e in events] == [{"k": 1.0}], data.parameter_events
+    # stamped in simulated time (the controller runs with use_sim_time), near the swap
+    assert 0 <= events[0][0] <= int(data.torque.t_ns[j]), (events, j)
 
     # recompute the law offline on the bag's rows: q, v of the torque message, reference
     params = load_scenario(SCENARIO, ["duration:=4.0"])

@@ -79,33 +79,34 @@ def stub(tmp_path_factory):
 
 def test_get_set_describe_list_stub(stub):
     env, child = stub
-    r = _redres(env, "param", "get", "/redres_stub", "k")
-    assert r.returncode == 0, r.stderr
-    assert r.stdout.strip() == "Double value is: 2.0"
-    r = _redres(env, "param", "get", "redres_stub", "k", "--hide-type")
-    assert r.stdout.strip() == "2.0"
-
-    # integer for a double: converted (ros2 param set would send an INTEGER and be refused)
-    r = _redres(env, "param", "set", "/redres_stub", "k", "1")
-    assert (r.returncode, r.stdout.strip()) == (0, "Set parameter successful"), r.stderr
-    assert _redres(env, "param", "get", "/redres_stub", "k").stdout.strip() == \
-        "Double value is: 1.0"
-    r = _redres(env, "param", "set", "/redres_stub", "kp", "[100, 200.5]")
-    assert r.returncode == 0, r.stderr
-    assert "[100.0, 200.5]" in _redres(env, "param", "get", "/redres_stub", "kp").stdout
-
-    r = _redres(env, "param", "describe", "/redres_stub", "k")
-    assert r.returncode == 0, r.stderr
-    assert "Parameter name: k" in r.stdout and "Type: double" in r.stdout
-    assert "Min value: -100.0" in r.stdout and "Max value: 100.0" in r.stdout
-    r = _redres(env, "param", "describe", "/redres_stub", "dt")
-    assert "Read only: true" in r.stdout
-
-    r = _redres(env, "param", "list", "/redres_stub", "--param-type")
-    assert r.returncode == 0, r.stderr
-    lines = r.stdout.splitlines()
+    node = "/redres_stub"
+    get, get_hidden, desc_k, desc_dt, lst = _redres_many(env, [
+        ["param", "get", node, "k"], ["param", "get", "redres_stub", "k", "--hide-type"],
+        ["param", "describe", node, "k"], ["param", "describe", node, "dt"],
+        ["param", "list", node, "--param-type"]])
+    assert get.returncode == 0, get.stderr
+    assert get.stdout.strip() == "Double value is: 2.0"
+    assert get_hidden.stdout.strip() == "2.0"
+    assert desc_k.returncode == 0, desc_k.stderr
+    assert "Parameter name: k" in desc_k.stdout and "Type: double" in desc_k.stdout
+    assert "Min value: -100.0" in desc_k.stdout and "Max value: 100.0" in desc_k.stdout
+    assert "Read only: true" in desc_dt.stdout
+    assert lst.returncode == 0, lst.stderr
+    lines = lst.stdout.splitlines()
     assert "  k (type: double)" in lines and "  dt (type: double)" in lines
     assert "  use_sim_time (type: boolean)" in lines
+
+    # an integer for a double is converted (ros2 param set would send an INTEGER, which
+    # rclpy refuses for a double parameter); a list of integers for a double array too
+    set_k, set_kp = _redres_many(env, [["param", "set", node, "k", "1"],
+                                       ["param", "set", node, "kp", "[100, 200.5]"]])
+    assert (set_k.returncode, set_k.stdout.strip()) == (0, "Set parameter successful"), \
+        set_k.stderr
+    assert set_kp.returncode == 0, set_kp.stderr
+    get_k, get_kp = _redres_many(env, [["param", "get", node, "k"],
+                                       ["param", "get", node, "kp"]])
+    assert get_k.stdout.strip() == "Double value is: 1.0"
+    assert get_kp.stdout.strip() == "Double values are: [100.0, 200.5]"
 
 
 REFUSED = [

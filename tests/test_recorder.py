@@ -39,8 +39,9 @@ PUBLISHER = textwrap.dedent("""
     n_steps, delay = int(sys.argv[1]), float(sys.argv[2])
     rclpy.init()
     node = Node("tiny_graph")
+    # the contract's QoS (docs/design.md): reliable, KEEP_ALL, transient-local
     qos = QoSProfile(history=HistoryPolicy.KEEP_ALL, reliability=ReliabilityPolicy.RELIABLE,
-                     durability=DurabilityPolicy.VOLATILE)
+                     durability=DurabilityPolicy.TRANSIENT_LOCAL)
     pubs = {t: node.create_publisher(c, t, qos) for t, c in (
         ("/clock", Clock), ("/joint_states", JointState), ("/redres/reference", JointTrajectory),
         ("/redres/torque", JointState), ("/redres/controller_state", JointState),
@@ -56,7 +57,8 @@ PUBLISHER = textwrap.dedent("""
         return Time(sec=i // 1000, nanosec=(i % 1000) * 1000000)
     def js(i, names, base):
         m = JointState(); m.header.stamp = stamp(i); m.name = names
-        m.position = [base + i, 0.5, 0.25]; m.velocity = [0.1, 0.2, 0.3]; m.effort = [1.0, 2.0, 3.0]
+        m.position = [base + i, 0.5, 0.25]; m.velocity = [0.1, 0.2, 0.3]
+        m.effort = [1.0, 2.0, 3.0]
         return m
     for i in range(n_steps):
         pubs["/clock"].publish(Clock(clock=stamp(i)))
@@ -71,7 +73,8 @@ PUBLISHER = textwrap.dedent("""
         pubs["/redres/controller_state"].publish(js(i, ["a", "b", "c"], 200.0))
         if i == n_steps // 2:
             ev = ParameterEvent(); ev.stamp = stamp(i); ev.node = "/tiny_graph"
-            ev.changed_parameters = [Parameter(name="k", value=ParameterValue(type=3, double_value=1.5))]
+            ev.changed_parameters = [
+                Parameter(name="k", value=ParameterValue(type=3, double_value=1.5))]
             pe.publish(ev)
             ev2 = ParameterEvent(); ev2.stamp = stamp(i); ev2.node = "/some_tool"
             ev2.new_parameters = [Parameter(name="use_sim_time", value=ParameterValue(type=1))]
@@ -81,7 +84,14 @@ PUBLISHER = textwrap.dedent("""
             pubs["/diagnostics"].publish(d)
         if delay:
             time.sleep(delay)
-    print("published", flush=True)
+    # wait (bounded) until the recorder acknowledged everything (as the nodes do)
+    from rclpy.duration import Duration
+    t_ack = time.monotonic() + 3.0
+    for p in list(pubs.values()) + [pe]:
+        left = t_ack - time.monotonic()
+        if left > 0:
+            p.wait_for_all_acked(Duration(nanoseconds=int(left * 1e9)))
+    print("published", round(3.0 - (t_ack - time.monotonic()), 3), flush=True)
     time.sleep(float(sys.argv[3]) if len(sys.argv) > 3 else 0.5)
 """)
 
@@ -127,7 +137,8 @@ def _start_recorder(procs: Procs, env: dict[str, str], tmp, name: str = "rec",
 def test_records_tiny_graph(tmp_path):
     with domain() as dom, Procs(tmp_path) as procs:
         env = ros_env(dom)
-        rec, bag = _start_recorder(procs, env, tmp_path)
+        rec, bag = _start_recorder(procs, env, tmp_path, expected=True)
+        (tmp_path / "rec.expected").write_text(json.dumps({t: N for t in T.STEP_TOPICS}))
         pub = procs.start("pub", python_child(PUBLISHER) + [str(N), "0"], env)
         wait_until(lambda: "published" in pub.stdout() or pub.poll() is not None, 60,
                    "publisher done")
@@ -138,7 +149,7 @@ def test_records_tiny_graph(tmp_path):
         assert report == json.loads((tmp_path / "rec.counts").read_text())
     counts = report["counts"]
     for topic in T.STEP_TOPICS:
-        assert counts[topic] == N, (topic, report)
+        assert counts[topic] == N, (topic, json.dumps(report))
     assert counts[T.PARAMETER_EVENTS] == 1 and report["skipped"][T.PARAMETER_EVENTS] == 1
     assert counts[T.DIAGNOSTICS] == 1 and report["restamped"][T.DIAGNOSTICS] == 1
 
@@ -211,7 +222,16 @@ def test_sigkill_keeps_flushed_data(tmp_path):
         pub = procs.start("pub", python_child(PUBLISHER) + [str(N), "0", "3"], env)
         wait_until(lambda: "published" in pub.stdout() or pub.poll() is not None, 60,
                    "publisher done")
-        time.sleep(1.2)  # > flush period with no new messages
+        # until the MCAP file has not grown for 1.2 s (> the 0.5 s flush period)
+        mcap = bag / f"{bag.name}_0.mcap"
+        sizes = [(time.monotonic(), mcap.stat().st_size)]
+
+        def settled() -> bool:
+            size = mcap.stat().st_size
+            if size != sizes[-1][1]:
+                sizes.append((time.monotonic(), size))
+            return time.monotonic() - sizes[-1][0] > 1.2
+        wait_until(settled, 30, "recorder idle")
         rec.signal(signal.SIGKILL)
         rec.wait(10)
     assert not bagio.is_complete(bag)
@@ -237,8 +257,13 @@ def test_recorder_in_process(tmp_path):
         try:
             rec = Recorder(tmp_path / "bag", {"redres.scenario": "inproc"}, context=ctx,
                            topic_types={T.CLOCK: T.TOPIC_TYPES[T.CLOCK]})
+            from rclpy.qos import (DurabilityPolicy, HistoryPolicy, QoSProfile,
+                                   ReliabilityPolicy)
+
             node = Node("inproc_pub", context=ctx)
-            pub = node.create_publisher(Clock, T.CLOCK, 10)
+            pub = node.create_publisher(Clock, T.CLOCK, QoSProfile(
+                history=HistoryPolicy.KEEP_ALL, reliability=ReliabilityPolicy.RELIABLE,
+                durability=DurabilityPolicy.TRANSIENT_LOCAL))
             ex = _make_executor(ctx)
             ex.add_node(rec.node)
             ex.add_node(node)
