@@ -12,10 +12,24 @@ reference not later than t_i (zero-order hold).
 goes on through the standard parameter services (``redres param set`` or
 ``ros2 param set``); a value the schema refuses is rejected with its reason and the law
 keeps the old one; an accepted one applies from the next control step.
+
+Inputs are validated (docs/robustness.md): a joint state needs the URDF's joint names in
+order, nv finite positions and velocities (effort empty or nv long), a valid stamp later
+than the last state answered; a reference needs ``joint_names`` [x, y], one point with
+finite positions, velocities, accelerations of the task size and ``effort`` [s, sdot], a
+valid stamp not seen before and not older than the last state answered. Anything else
+is dropped, counted per reason (``Stats.dropped``), warned about (throttled) and reported
+on ``/diagnostics``.
+
+A non-finite torque (or a law failure) is never published: the step is counted, logged,
+and reported at once on ``/diagnostics`` with level ERROR and ``failed_stamp_ns``; in
+lockstep the plant ends the run as diverged on that report (as the headless simulator
+does), instead of waiting ``step_timeout`` for a torque that cannot come.
 """
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 
 import numpy as np
@@ -27,13 +41,23 @@ from redres_core.law import Controller, LawConfig, Reference
 from redres_core.model import robot_from_params
 from redres_core.params import NODE_CONTROLLER, check_lengths
 from redres_core.sim import RUNTIME_CONTROLLER_PARAMS, apply_controller_param
-from redres_ros.common import RELIABLE_ALL, Stats, Throttle, joint_state, run_node, stamp_ns
+from redres_ros.common import (COND_WARN, ERROR, OK, RELIABLE_ALL, WARN, DiagnosticsPublisher,
+                               Drops, Stats, Throttle, drop_values, guard_time_source,
+                               joint_state, run_node, valid_stamp_ns)
 from redres_ros.params import declare_schema_params, plain_value, validate_update
 from sensor_msgs.msg import JointState
 from trajectory_msgs.msg import JointTrajectory
 
 #: references kept while waiting for their joint state
 MAX_PENDING_REFS = 1000
+
+#: drop reasons of /joint_states, /redres/reference and of the law
+STATE_DROPS = ("wrong_names", "wrong_length", "non_finite", "bad_stamp", "duplicate",
+               "backwards")
+REFERENCE_DROPS = ("reference_names", "reference_points", "reference_length",
+                   "reference_non_finite", "reference_bad_stamp", "reference_duplicate",
+                   "reference_backwards")
+LAW_DROPS = ("law_failed", "non_finite_torque", "no_reference")
 
 
 class ControllerNode(Node):
@@ -54,13 +78,24 @@ class ControllerNode(Node):
         self.gravity = 1.0 if p["gravity"] else 0.0
         self.realtime = p["mode"] == "realtime"
         self.fields = list(topics.CONTROLLER_STATE_FIELDS)
+        self.axes = list(topics.TASK_AXES_NAMES)
         self.zeros = [0.0] * len(self.fields)
         self.refs: dict[int, Reference] = {}
         self.latest_ref: tuple[int, Reference] | None = None
         self.pending: tuple[int, np.ndarray, np.ndarray] | None = None
+        self.last_answered_ns: int | None = None   # stamp of the last state answered
+        self.last_state_ns = 0                     # newest valid state stamp (diagnostics)
+        # diagnostics: totals, and worst values since the last report
+        self.steps = 0
+        self.saturated_steps = 0
+        self.law_failures = 0
+        self.failed_stamp_ns = -1
+        self.last_failure = ""
+        self._window = self._new_window()
         self.throttle = Throttle(1.0)
+        self.drop = Drops(self, self.stats, STATE_DROPS + REFERENCE_DROPS + LAW_DROPS)
         self.add_on_set_parameters_callback(
-            lambda ps: validate_update(ps, extra=self._check_runtime))
+            lambda ps: validate_update(ps, extra=self._check_runtime, node=self))
         self.add_post_set_parameters_callback(self._on_params_set)
         self.torque_pub = self.create_publisher(JointState, topics.TORQUE, RELIABLE_ALL)
         self.state_pub = self.create_publisher(JointState, topics.CONTROLLER_STATE,
@@ -69,6 +104,9 @@ class ControllerNode(Node):
                                  RELIABLE_ALL)
         self.create_subscription(JointState, topics.JOINT_STATES, self._on_joint_state,
                                  RELIABLE_ALL)
+        guard_time_source(self, self.drop)
+        self.diagnostics = DiagnosticsPublisher(self, self.stats, self._report,
+                                                lambda: self.last_state_ns)
         self.get_logger().info(f"controller ready: k = {p['k']}, damping {p['damping']}, "
                                f"pinv {p['pinv']}, gravity {p['gravity']}")
 
@@ -93,94 +131,214 @@ class ControllerNode(Node):
             self.staged = cfg
             self.get_logger().info(f"from the next step: {', '.join(changed)}")
 
-    # --- messages -----------------------------------------------------------------------
-    def _drop(self, why: str, detail: str) -> None:
-        self.stats.dropped[why] += 1
-        if self.throttle.ready(why):
-            self.get_logger().warning(f"dropped message ({why}): {detail}; "
-                                      f"{self.stats.dropped[why]} so far")
+    # --- diagnostics ----------------------------------------------------------------------
+    def on_shutdown(self) -> None:
+        """Stopped by a signal: the final report (totals) on /diagnostics."""
+        self.diagnostics.publish()
 
+    @staticmethod
+    def _new_window() -> dict[str, float]:
+        return {"worst_cond": 0.0, "worst_task_error": 0.0, "saturated": 0,
+                "failures": 0, "steps": 0}
+
+    def _report(self) -> tuple[bytes, str, dict[str, object]]:
+        w, self._window = self._window, self._new_window()
+        new_drops = {k: v for k, v in self.drop.since_report().items() if k not in LAW_DROPS}
+        cfg = self.staged or self.controller.cfg
+        values: dict[str, object] = {
+            "k": float(cfg.k), "pinv": cfg.pinv, "regularization": float(cfg.regularization),
+            "damping": bool(cfg.damping), "steps": self.steps,
+            "last_stamp_ns": self.last_state_ns,
+            "worst_cond": float(w["worst_cond"]), "cond_warn_above": COND_WARN,
+            "worst_task_error": float(w["worst_task_error"]),
+            "saturated_steps": self.saturated_steps,
+            "saturated_steps_since_report": int(w["saturated"]),
+            "effort_limits": " ".join(f"{x:g}" for x in self.limits),
+            "law_failures": self.law_failures, "failed_stamp_ns": self.failed_stamp_ns,
+            "last_failure": self.last_failure, **drop_values(self.drop)}
+        level, problems = OK, []
+        if w["failures"]:
+            level = ERROR
+            problems.append(f"the law failed {int(w['failures'])} time(s), last at "
+                            f"t = {topics.ns_to_s(self.failed_stamp_ns):.4f} s: "
+                            f"{self.last_failure}; no torque published for it")
+        if w["worst_cond"] > COND_WARN:
+            level = max(level, WARN)
+            problems.append(
+                f"ill-conditioned J M^(k-2) J^T (worst cond {w['worst_cond']:.3g} > "
+                f"{COND_WARN:.0e}): results are dominated by floating point unless "
+                f"pinv=robust" + (" (in use)" if cfg.pinv == "robust" else ""))
+        if w["saturated"]:
+            level = max(level, WARN)
+            problems.append(f"|tau| above the effort limits in {int(w['saturated'])} "
+                            f"step(s) (the plant saturates)")
+        if new_drops:
+            level = max(level, WARN)
+            problems.append(f"dropped {sum(new_drops.values())} bad message(s) ("
+                            + ", ".join(f"{k}: {v}" for k, v in sorted(new_drops.items()))
+                            + ")")
+        if problems:
+            return level, "; ".join(problems), values
+        if not self.steps:
+            return OK, "waiting for joint states", values
+        return OK, f"controlling: {int(w['steps'])} step(s) since the last report", values
+
+    # --- messages -----------------------------------------------------------------------
     def _on_reference(self, msg: JointTrajectory) -> None:
+        if list(msg.joint_names) != self.axes:
+            self.drop("reference_names", f"joint_names {list(msg.joint_names)} != "
+                      f"{self.axes}", "reference")
+            return
         if len(msg.points) != 1:
-            self._drop("reference_points", f"{len(msg.points)} points instead of 1")
+            self.drop("reference_points", f"{len(msg.points)} points instead of 1",
+                      "reference")
             return
         point = msg.points[0]
         arrays = [np.array(point.positions, dtype=float),
                   np.array(point.velocities, dtype=float),
                   np.array(point.accelerations, dtype=float)]
-        if any(a.shape != (self.ntask,) for a in arrays):
-            self._drop("reference_length", f"reference arrays of lengths "
-                       f"{[len(a) for a in arrays]} for a {self.ntask}-D task")
+        extra = np.array(point.effort, dtype=float)
+        if any(a.shape != (self.ntask,) for a in arrays) or extra.shape != (2,):
+            self.drop("reference_length", f"reference arrays of lengths "
+                      f"{[len(a) for a in arrays]} and effort [s, sdot] of length "
+                      f"{len(extra)} for a {self.ntask}-D task", "reference")
             return
-        if not all(np.isfinite(a).all() for a in arrays):
-            self._drop("reference_non_finite", "non-finite reference")
+        if not (all(np.isfinite(a).all() for a in arrays) and np.isfinite(extra).all()):
+            self.drop("reference_non_finite", "non-finite reference", "reference")
             return
-        t_ns = stamp_ns(msg.header.stamp)
-        extra = list(point.effort)
-        s, sdot = (extra[0], extra[1]) if len(extra) >= 2 else (0.0, 0.0)
-        ref = Reference(rd=arrays[0], rd_dot=arrays[1], rd_ddot=arrays[2], s=s, sdot=sdot)
-        if self.latest_ref is None or t_ns >= self.latest_ref[0]:
+        t_ns = valid_stamp_ns(msg.header.stamp)
+        if t_ns is None:
+            self.drop("reference_bad_stamp", f"stamp {msg.header.stamp.sec} s "
+                      f"{msg.header.stamp.nanosec} ns", "reference")
+            return
+        if not self.realtime and self.last_answered_ns is not None \
+                and t_ns <= self.last_answered_ns:
+            self.drop("reference_backwards", f"stamp {t_ns} ns, state {self.last_answered_ns}"
+                      f" ns already answered", "reference")
+            return
+        if t_ns in self.refs or (self.latest_ref is not None
+                                 and t_ns == self.latest_ref[0]):
+            self.drop("reference_duplicate", f"a reference stamped {t_ns} ns is already "
+                      "held", "reference")
+            return
+        if self.realtime and self.latest_ref is not None and t_ns < self.latest_ref[0]:
+            self.drop("reference_backwards", f"stamp {t_ns} ns before the newest "
+                      f"{self.latest_ref[0]} ns", "reference")
+            return
+        ref = Reference(rd=arrays[0], rd_dot=arrays[1], rd_ddot=arrays[2],
+                        s=float(extra[0]), sdot=float(extra[1]))
+        if self.latest_ref is None or t_ns > self.latest_ref[0]:
             self.latest_ref = (t_ns, ref)
-        if not self.realtime:
-            if len(self.refs) >= MAX_PENDING_REFS:
-                self.refs.pop(min(self.refs))
-            self.refs[t_ns] = ref
+        if self.realtime:
+            return
+        if len(self.refs) >= MAX_PENDING_REFS:
+            self.refs.pop(max(self.refs))   # keep the ones needed first
+        self.refs[t_ns] = ref
         if self.pending is not None and self.pending[0] == t_ns:
             t, q, v = self.pending
             self.pending = None
-            self._control(t, q, v, self.refs.pop(t_ns, ref))
+            self._control(t, q, v, self.refs.pop(t_ns))
 
     def _on_joint_state(self, msg: JointState) -> None:
         if list(msg.name) != self.names:
-            self._drop("wrong_names", f"names {list(msg.name)} != {self.names}")
+            self.drop("wrong_names", f"names {list(msg.name)} != {self.names}",
+                      "joint state")
             return
-        if len(msg.position) != self.nv or len(msg.velocity) != self.nv:
-            self._drop("wrong_length", f"{len(msg.position)} positions, "
-                       f"{len(msg.velocity)} velocities for {self.nv} joints")
+        if len(msg.position) != self.nv or len(msg.velocity) != self.nv or \
+                len(msg.effort) not in (0, self.nv):
+            self.drop("wrong_length", f"{len(msg.position)} positions, "
+                      f"{len(msg.velocity)} velocities, {len(msg.effort)} efforts for "
+                      f"{self.nv} joints", "joint state")
             return
         q = np.array(msg.position, dtype=float)
         v = np.array(msg.velocity, dtype=float)
         if not (np.isfinite(q).all() and np.isfinite(v).all()):
-            self._drop("non_finite", "non-finite joint state")
+            self.drop("non_finite", "non-finite joint state", "joint state")
             return
-        t_ns = stamp_ns(msg.header.stamp)
+        t_ns = valid_stamp_ns(msg.header.stamp)
+        if t_ns is None:
+            self.drop("bad_stamp", f"stamp {msg.header.stamp.sec} s "
+                      f"{msg.header.stamp.nanosec} ns", "joint state")
+            return
+        last = self.last_answered_ns
+        if last is not None and t_ns <= last:
+            self.drop("duplicate" if t_ns == last else "backwards",
+                      f"stamp {t_ns} ns, state {last} ns already answered", "joint state")
+            return
+        if self.pending is not None and t_ns == self.pending[0]:
+            self.drop("duplicate", f"stamp {t_ns} ns already waiting for its reference",
+                      "joint state")
+            return
+        self.last_state_ns = t_ns
         if self.realtime:
             if self.latest_ref is None:
-                self._drop("no_reference", "no reference received yet")
+                self.drop("no_reference", "no reference received yet", "joint state")
                 return
             self._control(t_ns, q, v, self.latest_ref[1])
             return
         ref = self.refs.pop(t_ns, None)
-        for old in [stamp for stamp in self.refs if stamp < t_ns]:
-            del self.refs[old]
         if ref is None:
-            self.pending = (t_ns, q, v)
+            self.pending = (t_ns, q, v)     # its reference comes next
             return
+        self.pending = None
         self._control(t_ns, q, v, ref)
 
     def _control(self, t_ns: int, q: np.ndarray, v: np.ndarray, ref: Reference) -> None:
         if self.staged is not None:
             self.controller.cfg, self.staged = self.staged, None
         cfg = self.controller.cfg
+        self.last_answered_ns = t_ns
+        for old in [stamp for stamp in self.refs if stamp <= t_ns]:
+            del self.refs[old]
         try:
             out = self.controller.step(q, v, ref)
         except LawError as err:
-            self._drop("law_failed", str(err))
+            self._law_failed(t_ns, "law_failed", str(err))
             return
         tau = out.tau
         if not np.isfinite(tau).all():
-            # never publish a non-finite torque: the plant's timeout / the run ends
-            self._drop("non_finite_torque", f"law gave tau = {tau} at cond {out.cond:.3g}")
+            # never publish a non-finite torque (the plant ends the run on the report)
+            self._law_failed(t_ns, "non_finite_torque",
+                             f"non-finite torque {tau} (k = {cfg.k:g}, pinv {cfg.pinv}, "
+                             f"cond {out.cond:.3g})")
             return
-        saturated = 1.0 if bool((np.abs(tau) > self.limits).any()) else 0.0
+        saturated = bool((np.abs(tau) > self.limits).any())
         self.torque_pub.publish(joint_state(t_ns, self.names, q, v, tau))
         values = [cfg.k, out.cond, out.task_error, out.r[0], out.r[1], out.rdd_cmd[0],
                   out.rdd_cmd[1], 1.0 if cfg.damping else 0.0, self.gravity,
-                  1.0 if cfg.pinv == "robust" else 0.0, saturated]
+                  1.0 if cfg.pinv == "robust" else 0.0, 1.0 if saturated else 0.0]
         self.state_pub.publish(joint_state(t_ns, self.fields, values, self.zeros,
                                            self.zeros))
         self.stats.published[topics.TORQUE] += 1
         self.stats.published[topics.CONTROLLER_STATE] += 1
+        self.steps += 1
+        w = self._window
+        w["steps"] += 1
+        if out.cond > w["worst_cond"] or math.isinf(out.cond):
+            w["worst_cond"] = out.cond
+        if out.task_error > w["worst_task_error"]:
+            w["worst_task_error"] = out.task_error
+        if saturated:
+            self.saturated_steps += 1
+            w["saturated"] += 1
+        if saturated or out.cond > COND_WARN:
+            self.diagnostics.escalate(WARN)   # a problem starts: report it at once
+
+    def _law_failed(self, t_ns: int, why: str, detail: str) -> None:
+        self.stats.dropped[why] += 1
+        self.law_failures += 1
+        self.failed_stamp_ns = t_ns
+        self.last_failure = detail
+        self._window["failures"] += 1
+        if self.throttle.ready(why):
+            self.get_logger().error(f"no torque for t = {topics.ns_to_s(t_ns):.4f} s: "
+                                    f"{detail}; {self.stats.dropped[why]} so far")
+        # lockstep: the plant waits for this step, tell it now (no flood possible: no
+        # further state comes); realtime: rate limited
+        if self.realtime:
+            self.diagnostics.publish_now()
+        else:
+            self.diagnostics.publish()
 
 
 def main(args: Sequence[str] | None = None) -> None:

@@ -1,14 +1,29 @@
-"""Message conversion, QoS, run statistics and the Jazzy-style node ``main`` of redres.
+"""Message conversion, QoS, run statistics, input validation, diagnostics and the
+Jazzy-style node ``main`` of redres.
 
 Times are integer nanoseconds end to end (``stamp_ns``), converted to seconds only by
 :func:`redres_core.topics.ns_to_s`, so the graph computes the same floats as the headless
 simulator.
+
+Robustness rules shared by the nodes (docs/robustness.md):
+
+* every subscription validates what it gets (:func:`valid_stamp_ns`, names, lengths,
+  finiteness, stamp order); a bad message is dropped, counted per reason in
+  ``Stats.dropped``, reported with a throttled warning (:class:`Drops`) and on
+  ``/diagnostics``, and never used;
+* each node publishes one ``diagnostic_msgs/DiagnosticStatus`` on ``/diagnostics`` at
+  ~1 Hz on a steady-clock timer, plus at once on a state change
+  (:class:`DiagnosticsPublisher`), counted in ``Stats.published["/diagnostics"]``;
+* rclpy's own ``/clock`` subscription (``use_sim_time``) is guarded
+  (:func:`guard_time_source`): a ``/clock`` with a negative stamp would otherwise raise
+  inside rclpy's TimeSource and kill the node.
 """
 
 from __future__ import annotations
 
 import array
 import json
+import math
 import os
 import sys
 import time
@@ -20,10 +35,14 @@ from typing import Any
 import numpy as np
 import rclpy
 from builtin_interfaces.msg import Time
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from rclpy.clock import Clock as RclpyClock
+from rclpy.clock import ClockType
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.task import Future
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from redres_core import topics
 from redres_core.errors import RedresError
 from sensor_msgs.msg import JointState
 
@@ -46,10 +65,34 @@ EXIT_OK, EXIT_CONFIG, EXIT_TIMEOUT, EXIT_FAILED = 0, 2, 3, 1
 
 _NS = 1_000_000_000
 
+#: ``hardware_id`` of every redres DiagnosticStatus
+HARDWARE_ID = "redres"
+#: period of the diagnostics timer [s] (steady clock)
+DIAGNOSTICS_PERIOD_S = 1.0
+#: at most this many event-driven (state change) diagnostics per second per node
+DIAGNOSTICS_MAX_EVENT_RATE = 10.0
+#: a condition number of J M^(k-2) J^T above this is reported as WARN
+COND_WARN = 1e12
+#: diagnostic levels (``DiagnosticStatus.level`` is a ``byte``: bytes of length 1)
+OK, WARN, ERROR = DiagnosticStatus.OK, DiagnosticStatus.WARN, DiagnosticStatus.ERROR
+LEVEL_NAMES = {OK: "OK", WARN: "WARN", ERROR: "ERROR"}
+
 
 def stamp_ns(stamp: Time) -> int:
     """A ``builtin_interfaces/Time`` as integer nanoseconds."""
     return stamp.sec * _NS + stamp.nanosec
+
+
+def valid_stamp_ns(stamp: Time) -> int | None:
+    """The stamp in ns if it is a valid time (sec >= 0, 0 <= nanosec < 1e9), else None.
+
+    A negative or non-normalised stamp can only come from a broken or hostile publisher;
+    rclpy's ``Time`` refuses negative ones with an exception.
+    """
+    sec, nanosec = int(stamp.sec), int(stamp.nanosec)
+    if sec < 0 or not 0 <= nanosec < _NS:
+        return None
+    return sec * _NS + nanosec
 
 
 def to_stamp(t_ns: int) -> Time:
@@ -124,6 +167,151 @@ class Throttle:
         return False
 
 
+class Drops:
+    """Count a dropped message per reason, with a throttled warning per reason.
+
+    ``reasons`` are pre-registered with a zero count, so that statistics and diagnostics
+    always list every reason the node checks for.
+    """
+
+    def __init__(self, node: Node, stats: Stats, reasons: Sequence[str] = (),
+                 period_s: float = 1.0) -> None:
+        self.node = node
+        self.stats = stats
+        self.throttle = Throttle(period_s)
+        self.reported: Counter[str] = Counter()   # counts at the last diagnostics report
+        #: called after every drop (the node's diagnostics escalate to WARN)
+        self.on_drop: Callable[[], None] | None = None
+        for why in reasons:
+            stats.dropped[why] += 0
+
+    def __call__(self, why: str, detail: str, what: str = "message") -> None:
+        self.stats.dropped[why] += 1
+        if self.throttle.ready(why):
+            self.node.get_logger().warning(
+                f"dropped {what} ({why}): {detail}; {self.stats.dropped[why]} so far")
+        if self.on_drop is not None:
+            self.on_drop()
+
+    def since_report(self) -> dict[str, int]:
+        """Reasons with drops since the last call (and mark them reported)."""
+        new = {why: n - self.reported[why] for why, n in self.stats.dropped.items()
+               if n > self.reported[why]}
+        self.reported = Counter(self.stats.dropped)
+        return new
+
+    @property
+    def total(self) -> int:
+        """Every drop so far."""
+        return int(sum(self.stats.dropped.values()))
+
+
+def _fmt(value: object) -> str:
+    if isinstance(value, float):
+        return repr(value)
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    return str(value)
+
+
+class DiagnosticsPublisher:
+    """``/diagnostics`` of one node: a DiagnosticArray with one DiagnosticStatus.
+
+    ``report()`` returns ``(level, message, values)``; it runs on a steady-clock timer
+    every :data:`DIAGNOSTICS_PERIOD_S` (so it also reports while the graph is stalled and
+    whatever the simulated time does), and on :meth:`publish_now` (a state change, rate
+    limited). ``stamp_ns()`` gives the header stamp: the node's simulated time, so that
+    the recorder logs it on the run's time axis. Every message counts in
+    ``Stats.published["/diagnostics"]``, which the launcher checks against the bag.
+    """
+
+    def __init__(self, node: Node, stats: Stats,
+                 report: Callable[[], tuple[bytes, str, dict[str, object]]],
+                 stamp_ns: Callable[[], int]) -> None:
+        self.node = node
+        self.stats = stats
+        self.report = report
+        self.stamp_ns = stamp_ns
+        self.name = node.get_name()
+        self.pub = node.create_publisher(DiagnosticArray, topics.DIAGNOSTICS, RELIABLE_ALL)
+        self.timer = node.create_timer(DIAGNOSTICS_PERIOD_S, self.publish,
+                                       clock=RclpyClock(clock_type=ClockType.STEADY_TIME))
+        if isinstance(getattr(node, "drop", None), Drops):
+            node.drop.on_drop = lambda: self.escalate(WARN)
+        self._last_event = -math.inf
+        self.last_level: bytes = OK
+        self.stats.published[topics.DIAGNOSTICS] += 0
+
+    def escalate(self, level: bytes) -> None:
+        """A problem of ``level`` just started: report at once if the last report was
+        better (rate limited), else leave it to the next periodic report."""
+        if level > self.last_level:
+            self.publish_now()
+
+    def publish_now(self) -> bool:
+        """Publish at once (a state change) unless one went out less than 0.1 s ago."""
+        now = time.monotonic()
+        if now - self._last_event < 1.0 / DIAGNOSTICS_MAX_EVENT_RATE:
+            return False
+        self._last_event = now
+        self.publish()
+        return True
+
+    def publish(self) -> None:
+        """Build the status with ``report()`` and publish it."""
+        level, message, values = self.report()
+        status = DiagnosticStatus()
+        status.level = level
+        status.name = self.name
+        status.message = message
+        status.hardware_id = HARDWARE_ID
+        status.values = [KeyValue(key=str(k), value=_fmt(v)) for k, v in values.items()]
+        msg = DiagnosticArray()
+        msg.header.stamp = to_stamp(max(0, int(self.stamp_ns())))
+        msg.status = [status]
+        self.pub.publish(msg)
+        self.last_level = level
+        self.stats.published[topics.DIAGNOSTICS] += 1
+
+
+def drop_values(drops: Drops) -> dict[str, object]:
+    """``dropped.<reason>`` (every reason, totals so far) and ``dropped_total``."""
+    values: dict[str, object] = {f"dropped.{why}": n
+                                 for why, n in sorted(drops.stats.dropped.items())}
+    values["dropped_total"] = drops.total
+    return values
+
+
+def guard_time_source(node: Node, drops: Drops | None = None) -> None:
+    """Validate the stamps rclpy's TimeSource takes from ``/clock`` (``use_sim_time``).
+
+    rclpy 7.1's ``TimeSource.clock_callback`` does ``Time.from_msg(msg.clock)``, which
+    raises ``ValueError`` for a negative stamp: the exception leaves the executor and kills
+    the node. The wrapper drops such messages (counted as ``clock_bad_stamp`` when
+    ``drops`` is given) and never lets the TimeSource raise.
+    """
+    source = getattr(node, "_time_source", None)
+    sub = getattr(source, "_clock_sub", None)
+    if sub is None or getattr(sub.callback, "_redres_guarded", False):
+        return
+    inner = sub.callback
+
+    def guarded(msg: Any) -> None:
+        if valid_stamp_ns(msg.clock) is None:
+            if drops is not None:
+                drops("clock_bad_stamp", f"/clock stamp {msg.clock.sec} s "
+                      f"{msg.clock.nanosec} ns (ROS time source)", "clock")
+            return
+        try:
+            inner(msg)
+        except (ValueError, OverflowError) as err:
+            if drops is not None:
+                drops("clock_bad_stamp", f"ROS time source refused /clock: {err}", "clock")
+
+    guarded._redres_guarded = True  # type: ignore[attr-defined]
+    sub.callback = guarded
+
+
 def make_executor() -> rclpy.executors.Executor:
     """The EventsExecutor (about 3x the SingleThreadedExecutor's rate here).
 
@@ -136,16 +324,64 @@ def make_executor() -> rclpy.executors.Executor:
     return EventsExecutor()
 
 
+#: wall time a stopping node waits, at most, for its readers to acknowledge its last
+#: messages [s] (with the launcher's Fast DDS profile, heartbeats every 0.1 s, acks come
+#: within ~0.1 s; with Fast DDS's default 3 s heartbeat the wait gives up)
+LINGER_S = 0.5
+
+
+def linger(node: Node, timeout_s: float = LINGER_S) -> None:
+    """Wait (bounded) until every reader acknowledged what ``node`` published.
+
+    A message published just before a process exits can be lost although the writer is
+    reliable (the reader has not taken it yet, and no writer is left to repair it): 1 of
+    20 publish-then-exit trials here, so the launcher's count check failed now and then on
+    the final /diagnostics. ``wait_for_all_acked`` returns at once for a writer without
+    readers or without unacknowledged data.
+    """
+    from rclpy.duration import Duration
+
+    deadline = time.monotonic() + timeout_s
+    for pub in list(getattr(node, "publishers", [])):
+        left = deadline - time.monotonic()
+        if left <= 0.0:
+            return
+        try:
+            pub.wait_for_all_acked(Duration(nanoseconds=int(left * 1e9)))
+        except KeyboardInterrupt:   # a second signal: stop waiting
+            return
+        except Exception:  # a destroyed or invalid publisher: nothing to wait for
+            continue
+
+
 def run_node(name: str, factory: Callable[[], Node],
              args: Sequence[str] | None = None) -> int:
-    """Create the node, spin it until it is done or shut down; return the exit code.
+    """Create the node, spin it until it is done or stopped; return the exit code.
 
-    Follows ros2/demos (jazzy): ``rclpy.init(args=args)``, spin in ``try``, catch
-    ``KeyboardInterrupt``/``ExternalShutdownException``, ``rclpy.try_shutdown()`` in
-    ``finally``. A node may expose ``done`` (an ``rclpy.task.Future`` whose result is the
-    exit code) to end on its own, and ``stats`` (:class:`Stats`), written at exit.
+    Follows ros2/demos (jazzy): ``rclpy.init(args=args)``, spin in ``try``,
+    ``rclpy.try_shutdown()`` in ``finally``; but SIGINT/SIGTERM are handled here instead of
+    by rclpy (``SignalHandlerOptions.NO``): the signal ends the spin loop while the context
+    is still valid, so the node's ``on_shutdown()`` (if any) can still publish its final
+    ``/diagnostics`` before it is destroyed. A second signal interrupts at once. A node may
+    expose ``done`` (an ``rclpy.task.Future`` whose result is the exit code) to end on its
+    own, and ``stats`` (:class:`Stats`), written at exit.
     """
-    rclpy.init(args=args)
+    import signal
+
+    from rclpy.signals import SignalHandlerOptions
+
+    stop = {"signals": 0}
+    wake = Future()
+
+    def on_signal(signum: int, _frame: Any) -> None:
+        stop["signals"] += 1
+        if stop["signals"] > 1:
+            raise KeyboardInterrupt
+        if not wake.done():
+            wake.set_result(None)
+
+    old = {sig: signal.signal(sig, on_signal) for sig in (signal.SIGINT, signal.SIGTERM)}
+    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     node: Node | None = None
     code = EXIT_OK
     try:
@@ -155,10 +391,17 @@ def run_node(name: str, factory: Callable[[], Node],
         done = getattr(node, "done", None)
         if done is None:
             done = Future()
-        while rclpy.ok() and not done.done():
-            executor.spin_until_future_complete(done, timeout_sec=SPIN_TIMEOUT_S)
+        done.add_done_callback(lambda _f: wake.done() or wake.set_result(None))
+        while rclpy.ok() and not wake.done():
+            executor.spin_until_future_complete(wake, timeout_sec=SPIN_TIMEOUT_S)
         if done.done():
             code = int(done.result())
+        else:
+            if hasattr(node, "stats") and not node.stats.exit_reason:
+                node.stats.exit_reason = "shutdown"
+            on_shutdown = getattr(node, "on_shutdown", None)
+            if on_shutdown is not None and rclpy.ok():
+                on_shutdown()
     except (KeyboardInterrupt, ExternalShutdownException):
         code = EXIT_OK
         if node is not None and hasattr(node, "stats") and not node.stats.exit_reason:
@@ -167,10 +410,15 @@ def run_node(name: str, factory: Callable[[], Node],
         print(f"[{name}] error: {err}", file=sys.stderr, flush=True)
         code = EXIT_CONFIG
     finally:
-        if node is not None:
-            stats = getattr(node, "stats", None)
-            if stats is not None:
-                stats.write()
-            node.destroy_node()
-        rclpy.try_shutdown()
+        try:
+            if node is not None:
+                linger(node)
+                stats = getattr(node, "stats", None)
+                if stats is not None:
+                    stats.write()
+                node.destroy_node()
+            rclpy.try_shutdown()
+        finally:
+            for sig, handler in old.items():
+                signal.signal(sig, handler)
     return code

@@ -100,13 +100,23 @@ def _plain(value: Any) -> Any:
 
 
 def validate_update(params: Sequence[Parameter], *,
-                    extra: Callable[[str, ParamValue], str | None] | None = None
-                    ) -> SetParametersResult:
+                    extra: Callable[[str, ParamValue], str | None] | None = None,
+                    node: Node | None = None) -> SetParametersResult:
     """On-set callback body: refuse, with a reason, any value the schema refuses.
 
     ``extra(name, value)`` may add node-specific checks (return a reason to refuse).
+    With ``node``, a runtime change of ``use_sim_time`` is refused too: switching the time
+    base in the middle of a run makes no sense, and rclpy would replace the guarded
+    ``/clock`` subscription (:func:`redres_ros.common.guard_time_source`).
     """
     for param in params:
+        if param.name == "use_sim_time" and node is not None:
+            if param.type_ is Parameter.Type.BOOL and node.has_parameter("use_sim_time") \
+                    and bool(param.value) != bool(node.get_parameter("use_sim_time").value):
+                return SetParametersResult(
+                    successful=False,
+                    reason="use_sim_time cannot change while the node runs; restart it")
+            continue
         if param.name in ROS_BUILTIN_PARAMS:
             continue
         try:

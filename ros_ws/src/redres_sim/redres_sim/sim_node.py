@@ -12,7 +12,18 @@ lockstep (default)
 realtime
     a wall-clock timer steps the plant every dt with the last torque received
     (zero-order hold); a torque older than ``watchdog`` is stale: the plant applies zero
-    torque plus joint damping until commands return.
+    torque plus joint damping until commands return. The watchdog's state (``ok`` /
+    ``engaged``), its engagements and the steps it held are reported on ``/diagnostics``
+    at once when it changes (so in the bag), and the plant resumes with the first fresh
+    torque.
+
+Torques are validated (names, nv finite efforts, a valid stamp; lockstep: exactly the
+step waited for): anything else is dropped, counted per reason, warned about (throttled)
+and reported on ``/diagnostics``; the plant never integrates a non-finite torque. Applied
+torques are saturated at the URDF effort limits; joint speeds above the URDF velocity
+limits are counted and reported (not clipped). In lockstep, an ERROR on ``/diagnostics``
+from ``redres_controller`` naming the step waited for (``failed_stamp_ns``: the law gave a
+non-finite torque) ends the run as diverged, as in the headless simulator.
 """
 
 from __future__ import annotations
@@ -22,14 +33,16 @@ import time
 from collections.abc import Sequence
 
 import numpy as np
+from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.node import Node
 from rclpy.task import Future
 from redres_core import topics
 from redres_core.model import robot_from_params
-from redres_core.params import NODE_SIM, check_lengths
+from redres_core.params import NODE_CONTROLLER, NODE_SIM, check_lengths
 from redres_core.sim import Plant, n_steps
-from redres_ros.common import (EXIT_OK, EXIT_TIMEOUT, RELIABLE_ALL, Stats, Throttle,
-                               joint_state, run_node, stamp_ns, to_stamp)
+from redres_ros.common import (ERROR, EXIT_OK, EXIT_TIMEOUT, OK, RELIABLE_ALL, WARN,
+                               DiagnosticsPublisher, Drops, Stats, drop_values, joint_state,
+                               run_node, to_stamp, valid_stamp_ns)
 from redres_ros.params import declare_schema_params, validate_update
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
@@ -37,6 +50,9 @@ from std_srvs.srv import Trigger
 
 #: joint damping of the safe behaviour (realtime watchdog) [N m s/rad]
 SAFE_DAMPING = 20.0
+
+#: drop reasons of /redres/torque
+TORQUE_DROPS = ("wrong_names", "wrong_length", "non_finite", "bad_stamp", "stale")
 
 
 class SimNode(Node):
@@ -58,21 +74,39 @@ class SimNode(Node):
         self.step_timeout = float(p["step_timeout"])  # type: ignore[arg-type]
         self.realtime = p["mode"] == "realtime"
         self.watchdog_s = float(p["watchdog"])  # type: ignore[arg-type]
-        self.add_on_set_parameters_callback(lambda ps: validate_update(ps))
+        limits = np.array(robot.model.velocityLimit, dtype=float)
+        self.velocity_limits = np.where(limits > 0.0, limits, np.inf)   # 0: no limit given
+        self.add_on_set_parameters_callback(lambda ps: validate_update(ps, node=self))
         self.add_post_set_parameters_callback(self._on_params_set)
         self.clock_pub = self.create_publisher(Clock, topics.CLOCK, RELIABLE_ALL)
         self.state_pub = self.create_publisher(JointState, topics.JOINT_STATES, RELIABLE_ALL)
         self.create_subscription(JointState, topics.TORQUE, self._on_torque, RELIABLE_ALL)
+        self.create_subscription(DiagnosticArray, topics.DIAGNOSTICS, self._on_diagnostics,
+                                 RELIABLE_ALL)
         self.create_service(Trigger, "~/start", self._on_start)
         self.running = False
         self.finished = False
         self.diverged = False
+        self.signalled = False
         self.reason = ""
         self.last_progress = time.monotonic()
-        self.throttle = Throttle(1.0)
+        self.drop = Drops(self, self.stats, TORQUE_DROPS)
         self.latest_tau = np.zeros(self.nv)
         self.latest_tau_wall = -math.inf
+        self.latest_tau_ns = -1
+        # physical limits and watchdog, for diagnostics (totals and since the last report)
+        self.saturated_steps = 0
+        self.velocity_exceedances = 0
+        self.watchdog_engaged = self.realtime      # realtime: engaged until a torque comes
+        self.watchdog_engagements = 0
+        self.watchdog_ticks = 0
+        self.watchdog_since: float | None = None
+        self._window = {"saturated": 0, "velocity": 0, "max_speed_ratio": 0.0,
+                        "watchdog_ticks": 0}
         self.stats.extra["run"] = self._run_info()
+        self.stats.extra["watchdog"] = self._watchdog_info()
+        self.diagnostics = DiagnosticsPublisher(self, self.stats, self._report,
+                                                lambda: self.plant.t_ns)
         if p["autostart"]:
             self._autostart_timer = self.create_timer(0.05, self._try_autostart)
         self.create_timer(0.1, self._check_timeout)
@@ -116,6 +150,10 @@ class SimNode(Node):
             self.create_timer(self.plant.dt, self._realtime_tick)
         self._publish_state()
 
+    def _watchdog_info(self) -> dict[str, object]:
+        return {"engaged": self.watchdog_engaged, "engagements": self.watchdog_engagements,
+                "ticks": self.watchdog_ticks}
+
     def _finish(self, reason: str, *, diverged: bool = False) -> None:
         if self.finished:
             return
@@ -124,7 +162,9 @@ class SimNode(Node):
         self.diverged = diverged
         self.reason = reason
         self.stats.extra["run"] = self._run_info()
+        self.stats.extra["watchdog"] = self._watchdog_info()
         self.stats.exit_reason = reason
+        self.diagnostics.publish()          # the final state, before the stats are written
         self.stats.write()
         log = self.get_logger().warning if diverged else self.get_logger().info
         log(f"run complete at t = {topics.ns_to_s(self.plant.t_ns):.3f} s after "
@@ -141,9 +181,11 @@ class SimNode(Node):
                    f"{self.step_timeout} s; is redres_controller running?")
             self.get_logger().error(msg)
             self.running = False
+            self.reason = msg
             self.stats.exit_reason = msg
             self.stats.extra["run"] = self._run_info()
             self.done.set_result(EXIT_TIMEOUT)
+            self.diagnostics.publish()          # ERROR with the reason (state "stopped")
 
     def _on_params_set(self, params: Sequence[object]) -> None:
         for param in params:
@@ -165,38 +207,48 @@ class SimNode(Node):
         self.stats.published[topics.CLOCK] += 1
         self.stats.published[topics.JOINT_STATES] += 1
 
-    def _drop(self, why: str, detail: str) -> None:
-        self.stats.dropped[why] += 1
-        if self.throttle.ready(why):
-            self.get_logger().warning(f"dropped torque message ({why}): {detail}; "
-                                      f"{self.stats.dropped[why]} so far")
-
-    def _parse_torque(self, msg: JointState) -> np.ndarray | None:
+    def _parse_torque(self, msg: JointState) -> tuple[int, np.ndarray] | None:
         if list(msg.name) != self.names:
-            self._drop("wrong_names", f"names {list(msg.name)} != {self.names}")
+            self.drop("wrong_names", f"names {list(msg.name)} != {self.names}", "torque")
             return None
         if len(msg.effort) != self.nv:
-            self._drop("wrong_length", f"{len(msg.effort)} efforts for {self.nv} joints")
+            self.drop("wrong_length", f"{len(msg.effort)} efforts for {self.nv} joints",
+                      "torque")
             return None
         tau = np.array(msg.effort, dtype=float)
         if not np.isfinite(tau).all():
-            self._drop("non_finite", f"effort {tau}")
+            self.drop("non_finite", f"effort {tau}", "torque")
             return None
-        return tau
+        t_ns = valid_stamp_ns(msg.header.stamp)
+        if t_ns is None:
+            self.drop("bad_stamp", f"stamp {msg.header.stamp.sec} s "
+                      f"{msg.header.stamp.nanosec} ns", "torque")
+            return None
+        return t_ns, tau
 
     def _on_torque(self, msg: JointState) -> None:
         if self.finished:
             return
-        tau = self._parse_torque(msg)
-        if tau is None:
+        parsed = self._parse_torque(msg)
+        if parsed is None:
             return
-        t_ns = stamp_ns(msg.header.stamp)
+        t_ns, tau = parsed
         if self.realtime:
+            # fresh: newer than the last one, for a state already published, and at most
+            # ``watchdog`` of simulated time old (a backlog after a stall is not applied)
+            age_ns = self.plant.t_ns - t_ns
+            if t_ns <= self.latest_tau_ns or age_ns < 0 or \
+                    age_ns > self.watchdog_s * 1e9:
+                self.drop("stale", f"stamp {t_ns} ns: newest {self.latest_tau_ns} ns, "
+                          f"plant at {self.plant.t_ns} ns", "torque")
+                return
             self.latest_tau = tau
+            self.latest_tau_ns = t_ns
             self.latest_tau_wall = time.monotonic()
             return
         if not self.running or t_ns != self.plant.t_ns:
-            self._drop("stale", f"stamp {t_ns} ns while waiting for {self.plant.t_ns} ns")
+            self.drop("stale", f"stamp {t_ns} ns while waiting for {self.plant.t_ns} ns",
+                      "torque")
             return
         self.last_progress = time.monotonic()
         peak = float(np.abs(tau).max())
@@ -207,29 +259,161 @@ class SimNode(Node):
         if self.plant.step_index >= self.last_step:
             self._finish("complete")
             return
-        self.plant.step(tau, peak)
+        self._step(tau, peak)
         if not (np.isfinite(self.plant.q).all() and np.isfinite(self.plant.v).all()):
             self._finish(f"diverged: non-finite state at t = "
                          f"{topics.ns_to_s(self.plant.t_ns):.4f} s", diverged=True)
             return
         self._publish_state()
 
+    def _step(self, tau: np.ndarray, peak: float | None = None) -> None:
+        """One plant step (saturated at the effort limits), with the limit counters."""
+        problem = False
+        if self.plant.step(tau, peak):
+            self.saturated_steps += 1
+            self._window["saturated"] += 1
+            problem = True
+        ratio = float(np.max(np.abs(self.plant.v) / self.velocity_limits))
+        if ratio > self._window["max_speed_ratio"]:
+            self._window["max_speed_ratio"] = ratio
+        if ratio > 1.0:
+            self.velocity_exceedances += 1
+            self._window["velocity"] += 1
+            problem = True
+        if problem:
+            self.diagnostics.escalate(WARN)   # a problem starts: report it at once
+
+    def _on_diagnostics(self, msg: DiagnosticArray) -> None:
+        """Lockstep: the controller reports that it cannot answer the step waited for."""
+        if self.realtime or not self.running or self.finished:
+            return
+        for status in msg.status:
+            if status.name != NODE_CONTROLLER or status.level != ERROR:
+                continue
+            values = {kv.key: kv.value for kv in status.values}
+            try:
+                failed = int(values.get("failed_stamp_ns", "-1"))
+            except ValueError:
+                continue
+            if failed == self.plant.t_ns:
+                self._finish(f"diverged: {NODE_CONTROLLER} could not compute a torque at "
+                             f"t = {topics.ns_to_s(failed):.4f} s: "
+                             f"{values.get('last_failure', status.message)}", diverged=True)
+                return
+
     def _realtime_tick(self) -> None:
         if not self.running:
             return
-        if time.monotonic() - self.latest_tau_wall > self.watchdog_s:
+        now = time.monotonic()
+        if now - self.latest_tau_wall > self.watchdog_s:
             tau = -SAFE_DAMPING * self.plant.v
-            self.stats.dropped["watchdog_ticks"] += 1
-            if self.throttle.ready("watchdog"):
-                self.get_logger().warning("no fresh torque: safe behaviour (zero torque "
-                                          "plus joint damping)")
+            self.watchdog_ticks += 1
+            self._window["watchdog_ticks"] += 1
+            if not self.watchdog_engaged:
+                self.watchdog_engaged = True
+                self.watchdog_engagements += 1
+                self.watchdog_since = now
+                self.get_logger().warning(
+                    f"watchdog: no torque for {self.watchdog_s:g} s at t = "
+                    f"{topics.ns_to_s(self.plant.t_ns):.4f} s: safe behaviour (zero torque "
+                    f"plus joint damping {SAFE_DAMPING:g} N m s/rad)")
+                self.diagnostics.publish_now()
         else:
             tau = self.latest_tau
+            if self.watchdog_engaged:
+                self.watchdog_engaged = False
+                held = "" if self.watchdog_since is None else \
+                    f" after {now - self.watchdog_since:.3f} s"
+                self.get_logger().info(f"watchdog released{held}: fresh torques at t = "
+                                       f"{topics.ns_to_s(self.plant.t_ns):.4f} s")
+                self.diagnostics.publish_now()
+        self.stats.extra["watchdog"] = self._watchdog_info()
         if self.plant.step_index >= self.last_step:
             self._finish("complete")
             return
-        self.plant.step(tau)
+        self._step(tau)
+        if not (np.isfinite(self.plant.q).all() and np.isfinite(self.plant.v).all()):
+            self._finish(f"diverged: non-finite state at t = "
+                         f"{topics.ns_to_s(self.plant.t_ns):.4f} s", diverged=True)
+            return
         self._publish_state()
+
+    # --- diagnostics ----------------------------------------------------------------------
+    def on_shutdown(self) -> None:
+        """Stopped by a signal: the final report on /diagnostics."""
+        if not self.finished:
+            self.signalled = True
+            self.running = False
+            self.reason = "stopped by a signal before the end of the run"
+        self.stats.extra["run"] = self._run_info()
+        self.stats.extra["watchdog"] = self._watchdog_info()
+        self.diagnostics.publish()
+
+    def _report(self) -> tuple[bytes, str, dict[str, object]]:
+        w = self._window
+        self._window = {"saturated": 0, "velocity": 0, "max_speed_ratio": 0.0,
+                        "watchdog_ticks": 0}
+        new_drops = self.drop.since_report()
+        if not self.realtime:
+            watchdog = "n/a (lockstep)"
+        elif not self.running:
+            watchdog = "idle"                # before the start, after the end
+        else:
+            watchdog = "engaged" if self.watchdog_engaged else "ok"
+        state = ("finished" if self.finished else "running" if self.running
+                 else "stopped" if self.done.done() or self.signalled
+                 else "waiting for start")
+        values: dict[str, object] = {
+            "state": state, "mode": "realtime" if self.realtime else "lockstep",
+            "step": self.plant.step_index, "t_ns": self.plant.t_ns,
+            "last_step": self.last_step, "reason": self.reason,
+            "watchdog": watchdog, "watchdog_engagements": self.watchdog_engagements,
+            "watchdog_ticks": self.watchdog_ticks,
+            "watchdog_ticks_since_report": int(w["watchdog_ticks"]),
+            "saturated_steps": self.saturated_steps,
+            "saturated_steps_since_report": int(w["saturated"]),
+            "velocity_limit_exceedances": self.velocity_exceedances,
+            "velocity_limit_exceedances_since_report": int(w["velocity"]),
+            "max_speed_ratio_since_report": float(w["max_speed_ratio"]),
+            "velocity_limits": " ".join(f"{x:g}" for x in self.velocity_limits),
+            **drop_values(self.drop)}
+        level, problems = OK, []
+        if self.diverged:
+            level = ERROR
+            problems.append(self.reason)
+        elif self.done.done() and not self.finished:
+            level = ERROR
+            problems.append(self.reason or "stopped before the end of the run")
+        elif self.signalled:
+            level = WARN
+            problems.append(self.reason)
+        if self.realtime and self.running and self.watchdog_engaged:
+            level = max(level, WARN)
+            problems.append(f"watchdog engaged: no torque for more than {self.watchdog_s:g} s"
+                            f", applying zero torque plus joint damping")
+        elif w["watchdog_ticks"]:
+            level = max(level, WARN)
+            problems.append(f"watchdog held {int(w['watchdog_ticks'])} step(s) since the "
+                            f"last report ({self.watchdog_engagements} engagement(s) so far)")
+        if w["velocity"]:
+            level = max(level, WARN)
+            problems.append(f"joint speed above the URDF velocity limit in "
+                            f"{int(w['velocity'])} step(s) (max {w['max_speed_ratio']:.3g} x "
+                            f"the limit)")
+        if w["saturated"]:
+            level = max(level, WARN)
+            problems.append(f"torque saturated at the effort limits in {int(w['saturated'])}"
+                            f" step(s)")
+        if new_drops:
+            level = max(level, WARN)
+            problems.append(f"dropped {sum(new_drops.values())} bad torque message(s) ("
+                            + ", ".join(f"{k}: {v}" for k, v in sorted(new_drops.items()))
+                            + ")")
+        if problems:
+            return level, "; ".join(problems), values
+        if self.finished:
+            return OK, f"run complete: {self.plant.step_index} steps", values
+        return OK, state, values
 
 
 def main(args: Sequence[str] | None = None) -> None:

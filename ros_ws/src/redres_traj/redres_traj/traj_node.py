@@ -5,6 +5,12 @@ stamped t + dt (one step of preview; at the first tick also the one stamped t), 
 t_end = duration + settle. The controller so holds ref(t_i) when the state at t_i comes,
 and a lockstep step costs two transport hops instead of three. The sample is a pure
 function of its stamp (:class:`redres_core.traj.Trajectory`), so preview changes no value.
+
+Every ``/clock`` is validated before use (dropped, counted, warned about and reported on
+``/diagnostics`` otherwise): a valid stamp (sec >= 0, nanosec < 1e9), on the dt grid, not
+after t_end, the first one at t = 0, then strictly increasing (a duplicate or a step back
+is dropped) and, in lockstep, exactly one dt after the previous one (a jump is dropped: the
+plant never skips a step, and following a forged jump would starve the controller).
 """
 
 from __future__ import annotations
@@ -18,10 +24,16 @@ from redres_core.model import robot_from_params
 from redres_core.params import NODE_TRAJ, check_lengths
 from redres_core.sim import n_steps
 from redres_core.traj import trajectory_from_params
-from redres_ros.common import RELIABLE_ALL, Stats, f64, run_node, stamp_ns, to_stamp
+from redres_ros.common import (OK, RELIABLE_ALL, WARN, DiagnosticsPublisher, Drops, Stats,
+                               drop_values, f64, guard_time_source, run_node, to_stamp,
+                               valid_stamp_ns)
 from redres_ros.params import declare_schema_params, validate_update
 from rosgraph_msgs.msg import Clock
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
+
+#: drop reasons of ``/clock`` (``clock_bad_stamp``: refused for the ROS time source)
+CLOCK_DROPS = ("bad_stamp", "off_grid", "after_end", "duplicate", "backwards", "jump",
+               "not_started", "clock_bad_stamp")
 
 
 class TrajNode(Node):
@@ -36,15 +48,71 @@ class TrajNode(Node):
         self.trajectory = trajectory_from_params(p, robot)
         self.dt_ns = topics.dt_to_ns(float(p["dt"]))  # type: ignore[arg-type]
         self.t_end_ns = n_steps(p) * self.dt_ns
+        self.realtime = p["mode"] == "realtime"
         self.axes = list(topics.TASK_AXES_NAMES)
         self.last_sent_ns: int | None = None
-        self.add_on_set_parameters_callback(lambda ps: validate_update(ps))
+        self.last_clock_ns: int | None = None
+        self.drop = Drops(self, self.stats, CLOCK_DROPS)
+        self.add_on_set_parameters_callback(lambda ps: validate_update(ps, node=self))
         self.pub = self.create_publisher(JointTrajectory, topics.REFERENCE, RELIABLE_ALL)
         self.create_subscription(Clock, topics.CLOCK, self._on_clock, RELIABLE_ALL)
+        guard_time_source(self, self.drop)
+        self.diagnostics = DiagnosticsPublisher(self, self.stats, self._report,
+                                                lambda: self.last_clock_ns or 0)
         self.get_logger().info(f"trajectory ready: {p['path']} path over {p['duration']} s")
 
+    # --- diagnostics ----------------------------------------------------------------------
+    def on_shutdown(self) -> None:
+        """Stopped by a signal: the final report (totals) on /diagnostics."""
+        self.diagnostics.publish()
+
+    def _report(self) -> tuple[bytes, str, dict[str, object]]:
+        new = self.drop.since_report()
+        values: dict[str, object] = {
+            "mode": "realtime" if self.realtime else "lockstep",
+            "last_clock_ns": -1 if self.last_clock_ns is None else self.last_clock_ns,
+            "t_end_ns": self.t_end_ns,
+            "published_references": self.stats.published[topics.REFERENCE],
+            **drop_values(self.drop)}
+        if new:
+            detail = ", ".join(f"{k}: {v}" for k, v in sorted(new.items()))
+            return WARN, f"dropped {sum(new.values())} bad /clock message(s) ({detail})", values
+        if self.last_clock_ns is None:
+            return OK, "waiting for /clock", values
+        if self.last_clock_ns >= self.t_end_ns:
+            return OK, "trajectory complete", values
+        return OK, "publishing references", values
+
+    # --- messages -------------------------------------------------------------------------
+    def _check_clock(self, t_ns: int | None) -> str | None:
+        """The drop reason of a /clock stamped ``t_ns``, or None if it is valid."""
+        if t_ns is None:
+            return "bad_stamp"
+        if t_ns % self.dt_ns:
+            return "off_grid"
+        if t_ns > self.t_end_ns:
+            return "after_end"
+        last = self.last_clock_ns
+        if last is None:
+            return None if t_ns == 0 else "not_started"
+        if t_ns == last:
+            return "duplicate"
+        if t_ns < last:
+            return "backwards"
+        if not self.realtime and t_ns != last + self.dt_ns:
+            return "jump"
+        return None
+
     def _on_clock(self, msg: Clock) -> None:
-        t_ns = stamp_ns(msg.clock)
+        t_ns = valid_stamp_ns(msg.clock)
+        why = self._check_clock(t_ns)
+        if why is not None:
+            self.drop(why, f"/clock {msg.clock.sec} s {msg.clock.nanosec} ns after "
+                      f"{self.last_clock_ns} ns (dt {self.dt_ns} ns, t_end "
+                      f"{self.t_end_ns} ns)", "clock")
+            return
+        assert t_ns is not None
+        self.last_clock_ns = t_ns
         if self.last_sent_ns is None or t_ns > self.last_sent_ns:
             self._publish(t_ns)           # first tick, or the preview was missed
         if t_ns + self.dt_ns <= self.t_end_ns:
