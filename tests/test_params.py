@@ -15,7 +15,7 @@ from redres_core import params as P
 from redres_core.errors import ConfigError, RedresError
 
 CONFIG = Path(__file__).resolve().parents[1] / "config"
-SCENARIOS = sorted(CONFIG.glob("*.yaml"))
+SCENARIOS = sorted(p for p in CONFIG.glob("*.yaml") if p.name != "study.yaml")  # params files
 
 
 def test_config_dir_has_the_seed_scenarios():

@@ -70,6 +70,7 @@ def declare_schema_params(node: Node, node_name: str) -> dict[str, ParamValue]:
     Raises:
         NodeConfigError: naming the parameter.
     """
+    node.add_pre_set_parameters_callback(integers_to_doubles)
     overrides = getattr(node, "_parameter_overrides", {})
     unknown = sorted(name for name in overrides
                      if name not in SCHEMA and name not in ROS_BUILTIN_PARAMS
@@ -88,6 +89,27 @@ def declare_schema_params(node: Node, node_name: str) -> dict[str, ParamValue]:
         except ConfigError as err:
             raise NodeConfigError(str(err), name=spec.name) from err
     return values
+
+
+def integers_to_doubles(params: list[Parameter]) -> list[Parameter]:
+    """Pre-set callback: ``k 1`` means ``k 1.0`` for a double parameter at runtime.
+
+    rclpy refuses an INTEGER for a DOUBLE ("Wrong parameter type"); this makes
+    ``ros2 param set /redres_controller k 1`` behave like ``redres param set``.
+    (Not applied to params files at start-up, where rclpy does not call it.)
+    """
+    out = []
+    for param in params:
+        spec = SCHEMA.get(param.name)
+        if spec is not None and spec.type is ParamType.DOUBLE \
+                and param.type_ is Parameter.Type.INTEGER:
+            param = Parameter(param.name, Parameter.Type.DOUBLE, float(param.value))
+        elif spec is not None and spec.type is ParamType.DOUBLE_ARRAY \
+                and param.type_ is Parameter.Type.INTEGER_ARRAY:
+            param = Parameter(param.name, Parameter.Type.DOUBLE_ARRAY,
+                              [float(x) for x in param.value])
+        out.append(param)
+    return out
 
 
 def _plain(value: Any) -> Any:

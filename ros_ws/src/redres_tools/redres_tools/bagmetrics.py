@@ -13,6 +13,7 @@ from typing import Any
 import numpy as np
 import yaml
 from redres_core.metrics import summarize
+from redres_core.params import yaml_load
 from redres_core.topics import CONTROLLER_STATE, JOINT_STATES, META_PARAMS, TORQUE
 
 from redres_tools.bagio import BagData, BagFormatError
@@ -38,7 +39,7 @@ def expected_steps(data: BagData) -> int | None:
     if not text:
         return None
     try:
-        doc = yaml.safe_load(text)
+        doc = yaml_load(text)
         shared = doc["/**"]["ros__parameters"]
         total = float(shared["duration"]) + float(shared["settle"])
         return round(total / float(shared["dt"]))

@@ -28,6 +28,8 @@ from typing import Any
 
 import yaml
 
+from redres_core.params import yaml_load
+
 from redres_tools.cli import register
 from redres_tools.errors import RedresToolsError
 
@@ -63,7 +65,7 @@ def _domain_text() -> str:
 def parse_value(text: str) -> Any:
     """``ros2 param set``'s reading of VALUE: YAML, else the text itself."""
     try:
-        value = yaml.safe_load(text)
+        value = yaml_load(text)       # YAML 1.2 floats (1e308), as rcl reads them
     except yaml.YAMLError:
         return text
     return text if value is None else value
@@ -164,7 +166,7 @@ class _Session:
         self.target = absolute_node_name(node_name)
         self.service_timeout = service_timeout
         self.context = rclpy.Context()
-        rclpy.init(context=self.context, signal_handler_options=SignalHandlerOptions.NO)
+        rclpy.init(args=[], context=self.context, signal_handler_options=SignalHandlerOptions.NO)
         try:
             self.node = Node(f"redres_param_{os.getpid()}", context=self.context,
                              start_parameter_services=False, enable_rosout=False)

@@ -269,7 +269,7 @@ def play(bag: BagMessages, *, rate: float = 1.0, loop: bool = False,
     stop = stop if stop is not None else _Stop()
     stats = PlayStats()
     ctx = Context()
-    rclpy.init(context=ctx, signal_handler_options=SignalHandlerOptions.NO)
+    rclpy.init(args=[], context=ctx, signal_handler_options=SignalHandlerOptions.NO)
     node = None
     try:
         node = Node(node_name, context=ctx, start_parameter_services=False)

@@ -222,7 +222,7 @@ class GraphProbe:
 
         self._rclpy = rclpy
         self.context = rclpy.Context()
-        rclpy.init(context=self.context, domain_id=domain_id,
+        rclpy.init(args=[], context=self.context, domain_id=domain_id,
                    signal_handler_options=SignalHandlerOptions.NO)
         try:
             self.node = Node(f"redres_launch_{os.getpid()}", context=self.context,

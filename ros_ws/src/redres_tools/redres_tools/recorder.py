@@ -187,7 +187,9 @@ class Recorder:
                 if is_clock:
                     if t > self.last_clock_ns:
                         self.last_clock_ns = t
-                elif t >= WALL_CLOCK_NS:
+                elif t >= WALL_CLOCK_NS or t < 0:
+                    # a wall-clock stamp (plant node clock) or a forged negative one: log
+                    # it at the last simulated time instead of refusing (and losing) it
                     t = self.last_clock_ns
                     self.restamped[topic] = self.restamped.get(topic, 0) + 1
                 if is_events and not self.all_parameter_events and not _is_change(data):
@@ -330,7 +332,7 @@ def main(argv: list[str] | None = None) -> int:
     from rclpy.signals import SignalHandlerOptions
 
     context = rclpy.Context()
-    rclpy.init(context=context, signal_handler_options=SignalHandlerOptions.NO)
+    rclpy.init(args=[], context=context, signal_handler_options=SignalHandlerOptions.NO)
     rec: Recorder | None = None
     rc = 0
     try:
