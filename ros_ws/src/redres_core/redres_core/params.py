@@ -348,21 +348,32 @@ def read_params_file(path: str | Path) -> dict[str, dict[str, Any]]:
     except OSError as err:
         raise ConfigError(f"scenario file '{file}' cannot be read: {err.strerror}",
                           name=str(file)) from err
+    return parse_params_text(text, label=f"scenario file '{file}'", name=str(file))
+
+
+def parse_params_text(text: str, *, label: str,
+                      name: str | None = None) -> dict[str, dict[str, Any]]:
+    """Parse ROS 2 params-file text into ``{node_or_/**: {name: value}}``, unvalidated.
+
+    ``label`` names the source in errors (e.g. "scenario file 'x.yaml'").
+
+    Raises:
+        ConfigError: malformed YAML, or not a params file.
+    """
     try:
         data = yaml_load(text)
     except yaml.YAMLError as err:
         where = getattr(err, "problem_mark", None)
         line = f" at line {where.line + 1}" if where is not None else ""
-        raise ConfigError(f"scenario file '{file}' is not valid YAML{line}",
-                          name=str(file)) from err
+        raise ConfigError(f"{label} is not valid YAML{line}", name=name) from err
     if not isinstance(data, dict):
-        raise ConfigError(f"scenario file '{file}' is not a ROS params file "
-                          "(expected a mapping of node names)", name=str(file))
+        raise ConfigError(f"{label} is not a ROS params file "
+                          "(expected a mapping of node names)", name=name)
     sections: dict[str, dict[str, Any]] = {}
     for node, body in data.items():
         if not isinstance(body, dict) or not isinstance(body.get("ros__parameters"), dict):
-            raise ConfigError(f"scenario file '{file}': section '{node}' has no "
-                              "'ros__parameters' mapping", name=str(file))
+            raise ConfigError(f"{label}: section '{node}' has no 'ros__parameters' mapping",
+                              name=name)
         sections[str(node).lstrip("/") if str(node) != "/**" else "/**"] = _flatten(
             body["ros__parameters"])
     return sections

@@ -37,7 +37,7 @@ from redres_core import topics as T
 from redres_core.errors import RedresError
 from redres_core.metrics import METRIC_KEYS, summarize
 from redres_core.model import Robot, robot_from_params
-from redres_core.params import ParamValue, resolve, yaml_load
+from redres_core.params import ParamValue, parse_params_text, resolve
 from redres_core.sim import RUNTIME_CONTROLLER_PARAMS, SimRun, n_steps
 
 from redres_tools.bagio import BagData, BagFormatError
@@ -170,33 +170,7 @@ def params_from_yaml(text: str, *, source: str = "redres.params") -> dict[str, P
     Raises:
         redres_core.errors.ConfigError: not YAML, not a params file, or invalid values.
     """
-    from redres_core.errors import ConfigError
-
-    try:
-        data = yaml_load(text)
-    except Exception as err:  # yaml.YAMLError and its kin
-        raise ConfigError(f"{source} is not valid YAML") from err
-    if not isinstance(data, dict):
-        raise ConfigError(f"{source} is not a ROS params file (expected a mapping of "
-                          "node names)")
-    sections: dict[str, dict[str, Any]] = {}
-    for node, body in data.items():
-        if not isinstance(body, dict) or not isinstance(body.get("ros__parameters"), dict):
-            raise ConfigError(f"{source}: section '{node}' has no 'ros__parameters' mapping")
-        key = "/**" if str(node) == "/**" else str(node).lstrip("/")
-        sections[key] = _flatten(body["ros__parameters"])
-    return resolve(sections, source=source)
-
-
-def _flatten(tree: Mapping[str, Any], prefix: str = "") -> dict[str, Any]:
-    flat: dict[str, Any] = {}
-    for key, value in tree.items():
-        name = f"{prefix}{key}"
-        if isinstance(value, dict):
-            flat.update(_flatten(value, prefix=f"{name}."))
-        else:
-            flat[name] = value
-    return flat
+    return resolve(parse_params_text(text, label=source), source=source)
 
 
 def _build_robot(params: Mapping[str, ParamValue], path: Path | None) -> Robot:
