@@ -216,10 +216,7 @@ class _Session:
             if getattr(self, "node", None) is not None:
                 self.node.destroy_node()
         finally:
-            try:
-                rclpy.shutdown(context=self.context)
-            except Exception:
-                pass
+            rclpy.try_shutdown(context=self.context)
 
     def __enter__(self) -> _Session:
         return self

@@ -362,10 +362,7 @@ def main(argv: list[str] | None = None) -> int:
                 break
             rec.poll()
             executor.spin_once(timeout_sec=0.02)
-        try:
-            executor.shutdown()
-        except Exception:
-            pass
+        executor.shutdown()
     finally:
         if rec is not None:
             try:
@@ -384,10 +381,7 @@ def main(argv: list[str] | None = None) -> int:
                 except OSError as err:
                     print(f"redres recorder: error: counts file: {err}", file=sys.stderr)
                     rc = 1
-        try:
-            rclpy.shutdown(context=context)
-        except Exception:
-            pass
+        rclpy.try_shutdown(context=context)
     return rc
 
 
