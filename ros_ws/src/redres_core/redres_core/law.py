@@ -180,38 +180,23 @@ def weighted_pinv(J: FloatArray, M: FloatArray, k: float, *,  # noqa: N803
     Raises:
         LawError: unknown method or a LAPACK failure.
     """
+    if method not in PINV_METHODS:
+        raise LawError(f"pinv must be one of {PINV_METHODS}, got {method!r}")
     w, U = eig_sym(M) if eig is None else eig  # noqa: N806
-    if method == "robust" and _kernels.JIT:
-        J_sharp, cond, ratio = _kernels.robust_pinv(J, w, U, float(k),  # noqa: N806
-                                                     float(regularization))
-        return WeightedPinv(J_sharp, float(cond), float(ratio))
-    p = 0.5 * (k - 2.0)
-    if p >= 0.0:                      # order the eigenpairs so that D decreases from 1
-        w, U = w[::-1], U[:, ::-1]  # noqa: N806
-    d = (w / w[0]) ** p               # D = (Lambda / lambda_ref)^((k-2)/2), max(D) = 1
-    Bt = U.T @ J.T  # noqa: N806
-    Bt *= d[:, None]                  # A^T = (J U D)^T, rows graded, largest first
-    ub, s, vt, info = lapack.dgesvd(Bt, full_matrices=0)
-    if info != 0:
-        raise LawError(f"SVD of the weighted Jacobian failed (LAPACK info {info})")
-    ratio = float(s[-1] / s[0]) if s[0] > 0.0 else 0.0
-    cond = 1.0 / (ratio * ratio) if ratio > 0.0 else math.inf
-    if method == "robust":
-        if regularization > 0.0 and ratio < regularization:
-            eps_s = regularization * s[0]
-            inv_s = s / (s * s + np.where(s < eps_s, eps_s * eps_s - s * s, 0.0))
-        else:
-            inv_s = 1.0 / s
-        # A^T = ub S vt  =>  A^+ = ub S^-1 vt,  J# = U D A^+
-        return WeightedPinv((U * d) @ ((ub * inv_s) @ vt), cond, ratio)
+    try:
+        # the one robust evaluation (compiled, or plain numpy with REDRES_JIT=0); it also
+        # gives the exact cond reported for the literal evaluation
+        J_sharp, cond, ratio = _kernels.robust_pinv(  # noqa: N806
+            J, w, U, float(k), float(regularization if method == "robust" else 0.0))
+    except np.linalg.LinAlgError as err:
+        raise LawError(f"SVD of the weighted Jacobian failed: {err}") from err
     if method == "literal":
         W = (U * w ** (k - 2.0)) @ U.T  # noqa: N806
         try:
             J_sharp = W @ J.T @ np.linalg.inv(J @ W @ J.T)  # noqa: N806
         except np.linalg.LinAlgError:
             J_sharp = np.full((J.shape[1], J.shape[0]), np.nan)  # noqa: N806
-        return WeightedPinv(J_sharp, cond, ratio)
-    raise LawError(f"pinv must be one of {PINV_METHODS}, got {method!r}")
+    return WeightedPinv(J_sharp, float(cond), float(ratio))
 
 
 def compute_torque(terms: Terms, v: FloatArray, ref: Reference,
