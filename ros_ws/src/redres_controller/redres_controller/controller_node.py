@@ -75,7 +75,7 @@ class ControllerNode(Node):
         self.nv = robot.nv
         self.ntask = robot.ntask
         self.limits = robot.effort_limits
-        self.gravity = 1.0 if p["gravity"] else 0.0
+        self.gravity = bool(p["gravity"])
         self.realtime = p["mode"] == "realtime"
         self.fields = list(topics.CONTROLLER_STATE_FIELDS)
         self.axes = list(topics.TASK_AXES_NAMES)
@@ -304,9 +304,10 @@ class ControllerNode(Node):
             return
         saturated = bool((np.abs(tau) > self.limits).any())
         self.torque_pub.publish(joint_state(t_ns, self.names, q, v, tau))
-        values = [cfg.k, out.cond, out.task_error, out.r[0], out.r[1], out.rdd_cmd[0],
-                  out.rdd_cmd[1], 1.0 if cfg.damping else 0.0, self.gravity,
-                  1.0 if cfg.pinv == "robust" else 0.0, 1.0 if saturated else 0.0]
+        values = topics.controller_state_values(
+            k=cfg.k, cond=out.cond, task_error=out.task_error, r=out.r, rdd_cmd=out.rdd_cmd,
+            damping=cfg.damping, gravity=self.gravity, robust=cfg.pinv == "robust",
+            saturated=bool(saturated))
         self.state_pub.publish(joint_state(t_ns, self.fields, values, self.zeros,
                                            self.zeros))
         self.stats.published[topics.TORQUE] += 1

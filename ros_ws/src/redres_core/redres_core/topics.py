@@ -36,6 +36,19 @@ CONTROLLER_STATE_FIELDS: tuple[str, ...] = (
     "damping", "gravity", "pinv_robust", "saturated",
 )
 
+def controller_state_values(*, k: float, cond: float, task_error: float,
+                            r: "tuple[float, float] | list[float]",
+                            rdd_cmd: "tuple[float, float] | list[float]", damping: bool,
+                            gravity: bool, robust: bool, saturated: bool) -> list[float]:
+    """One ``/redres/controller_state`` row, in :data:`CONTROLLER_STATE_FIELDS` order.
+
+    Units: cond [-], task_error [m], r [m], rdd_cmd [m/s^2]; bools as 0.0/1.0.
+    """
+    return [float(k), float(cond), float(task_error), float(r[0]), float(r[1]),
+            float(rdd_cmd[0]), float(rdd_cmd[1]), 1.0 if damping else 0.0,
+            1.0 if gravity else 0.0, 1.0 if robust else 0.0, 1.0 if saturated else 0.0]
+
+
 #: keys of the bag's custom_data (metadata.yaml) and MCAP metadata record ``redres``.
 META_PARAMS = "redres.params"
 META_SCENARIO = "redres.scenario"

@@ -79,9 +79,9 @@ def write_sim_bag(run: SimRun, path: Path, *, scenario: str) -> Path:
     joints = run.joint_names
     fields = list(topics.CONTROLLER_STATE_FIELDS)
     zeros = [0.0] * len(fields)
-    damping = 1.0 if run.params["damping"] else 0.0
-    gravity = 1.0 if run.params["gravity"] else 0.0
-    robust = 1.0 if run.params["pinv"] == "robust" else 0.0
+    damping = bool(run.params["damping"])
+    gravity = bool(run.params["gravity"])
+    robust = run.params["pinv"] == "robust"
     changes = list(run.changes)
     try:
         with bagio.BagWriter(tmp, custom_data=custom_data(run.params, scenario, "sim"),
@@ -95,9 +95,9 @@ def write_sim_bag(run: SimRun, path: Path, *, scenario: str) -> Path:
                     writer.write(topics.PARAMETER_EVENTS, t, bagio.parameter_event(
                         t, "/redres_controller", {change.name: change.value}))
                     if change.name == "damping":
-                        damping = 1.0 if change.value else 0.0
+                        damping = bool(change.value)
                     elif change.name == "pinv":
-                        robust = 1.0 if change.value == "robust" else 0.0
+                        robust = change.value == "robust"
                 writer.write(topics.CLOCK, t, bagio.clock(t))
                 writer.write(topics.JOINT_STATES, t, bagio.joint_state(
                     t, joints, run.q[i], run.v[i], run.applied[i]))
@@ -106,10 +106,10 @@ def write_sim_bag(run: SimRun, path: Path, *, scenario: str) -> Path:
                     float(run.sdot[i])))
                 writer.write(topics.TORQUE, t, bagio.joint_state(
                     t, joints, run.q[i], run.v[i], run.tau[i]))
-                values = [float(run.k[i]), float(run.cond[i]), float(run.task_error[i]),
-                          float(run.r[i][0]), float(run.r[i][1]), float(run.rdd_cmd[i][0]),
-                          float(run.rdd_cmd[i][1]), damping, gravity, robust,
-                          1.0 if run.saturated[i] else 0.0]
+                values = topics.controller_state_values(
+                    k=run.k[i], cond=run.cond[i], task_error=run.task_error[i], r=run.r[i],
+                    rdd_cmd=run.rdd_cmd[i], damping=damping, gravity=gravity,
+                    robust=robust, saturated=bool(run.saturated[i]))
                 writer.write(topics.CONTROLLER_STATE, t, bagio.joint_state(
                     t, fields, values, zeros, zeros))
     except BaseException:
