@@ -7,6 +7,8 @@ names the culprit (a parameter, a file, a configuration).
 
 from __future__ import annotations
 
+from enum import IntEnum
+
 
 class RedresError(Exception):
     """Root of every redres_core error."""
@@ -30,3 +32,22 @@ class ModelError(RedresError):
 
 class LawError(RedresError):
     """The control law cannot be evaluated (e.g. a non-finite input state)."""
+
+
+class ExitCode(IntEnum):
+    """The one exit-code table of every redres command and node (README, docs/design.md).
+
+    ``OK`` the command did what was asked and the run's verdict is ``ok``; ``FAILURE`` a
+    tool or the graph failed (a node died, a timeout, a service that did not answer, a bag
+    that does not hold what was published, I/O); ``USAGE`` bad input (scenario, parameter,
+    bag, command line), nothing written; ``DIVERGED`` the run diverged; ``UNTRUE`` the run
+    ended but its result does not hold (behind real time, off the path, foreign data: see
+    :mod:`redres_core.verdict`); ``INTERRUPTED`` SIGINT/SIGTERM (128 + SIGINT, as shells do).
+    """
+
+    OK = 0
+    FAILURE = 1
+    USAGE = 2
+    DIVERGED = 3
+    UNTRUE = 4
+    INTERRUPTED = 130

@@ -29,6 +29,7 @@ from typing import Any
 import yaml
 
 from redres_core.errors import ConfigError
+from redres_core.verdict import HELD_SHARE_MAX, TASK_ERROR_TOL
 
 class _RosYamlLoader(yaml.SafeLoader):
     """SafeLoader that also reads ``1e3`` and ``5e-4`` as floats (YAML 1.2, as ROS does).
@@ -197,6 +198,14 @@ SCHEMA_LIST: tuple[ParamSpec, ...] = (
               "Realtime mode: a torque older than this is stale and the safe behaviour "
               "(zero torque plus joint damping) applies [s].", (NODE_SIM,),
               range=(1e-4, 3600.0)),
+    # --- verdict (redres_core.verdict) ---
+    ParamSpec("task_error_tol", ParamType.DOUBLE, TASK_ERROR_TOL,
+              "A run whose max task error exceeds this is 'off_path' (exit code 4) [m].",
+              (NODE_SIM,), read_only=True, range=(0.0, 1e6)),
+    ParamSpec("held_share_max", ParamType.DOUBLE, HELD_SHARE_MAX,
+              "Realtime: a run whose watchdog held torque on more than this share of its "
+              "steps is 'behind_realtime' (exit code 4) [-].", (NODE_SIM,), read_only=True,
+              range=(0.0, 1.0)),
 )
 
 SCHEMA: dict[str, ParamSpec] = {spec.name: spec for spec in SCHEMA_LIST}

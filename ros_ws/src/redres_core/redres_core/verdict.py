@@ -1,0 +1,173 @@
+"""The verdict of a run: one definition of *ok*, *diverged*, *interrupted* … for every tool.
+
+A run's :class:`RunFacts` are what the run itself records: the plant's final report (the
+``run_facts`` value of its last ``/diagnostics`` status, in the graph; the same status
+written by the headless simulator into its bag), the recorder's count of messages from
+outside the launch, and the largest task error of the recorded controller state. The
+:class:`Verdict` is a pure function of the facts (:func:`judge`), so ``redres sim``,
+``redres launch``, ``redres analyze``, ``redres compare`` and the study cannot disagree.
+
+Outcomes, first match wins:
+
+===================  =======================================================  =========
+outcome              when                                                     exit code
+===================  =======================================================  =========
+``diverged``         the plant (or the headless loop) stopped on divergence    3
+``interrupted``      stopped by a signal (SIGINT/SIGTERM) before its end       130
+``incomplete``       ended before its last step without saying why             1
+``foreign_data``     messages from outside the launch reached its topics       4
+``behind_realtime``  realtime mode held torque on more than ``held_share_max``  4
+``off_path``         max task error above ``task_error_tol`` (or not finite)   4
+``ok``               none of the above                                         0
+===================  =======================================================  =========
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import asdict, dataclass, fields, replace
+from typing import Any
+
+from redres_core.errors import ExitCode
+
+#: the key of the plant's final ``/diagnostics`` value that carries the facts as JSON.
+FACTS_KEY = "run_facts"
+
+#: default of the ``task_error_tol`` parameter [m] (the study's "tracks the path").
+TASK_ERROR_TOL = 0.01
+#: default of the ``held_share_max`` parameter: share of realtime steps the watchdog
+#: may hold before the run "could not keep real time" [-].
+HELD_SHARE_MAX = 0.01
+
+MODES = ("headless", "lockstep", "realtime")
+OUTCOMES = ("ok", "diverged", "interrupted", "incomplete", "foreign_data",
+            "behind_realtime", "off_path")
+
+
+@dataclass(frozen=True)
+class RunFacts:
+    """What a run recorded about itself.
+
+    Attributes:
+        mode: ``headless``, ``lockstep`` or ``realtime``.
+        steps_planned: plant steps the scenario asks for, (duration + settle) / dt.
+        steps_done: plant steps integrated.
+        complete: the run reached its last step (or stopped on divergence).
+        diverged, diverged_reason: the run stopped on divergence, and why.
+        interrupted: the run was stopped by a signal (SIGINT/SIGTERM) before its end.
+        late_steps: realtime steps that started more than one dt after their deadline.
+        held_steps: realtime steps integrated with the watchdog's safe torque.
+        watchdog_engagements: times the watchdog engaged after the first torque.
+        foreign_messages: messages on the run's topics from outside the launch (dropped).
+        max_task_error: max ||r_d - f(q)|| over the run [m] (NaN: not known yet).
+        task_error_tol: the run is off the path above this [m].
+        held_share_max: realtime is not kept above this share of held steps [-].
+    """
+
+    mode: str
+    steps_planned: int
+    steps_done: int
+    complete: bool
+    diverged: bool = False
+    diverged_reason: str = ""
+    interrupted: bool = False
+    late_steps: int = 0
+    held_steps: int = 0
+    watchdog_engagements: int = 0
+    foreign_messages: int = 0
+    max_task_error: float = math.nan
+    task_error_tol: float = TASK_ERROR_TOL
+    held_share_max: float = HELD_SHARE_MAX
+
+    def to_json(self) -> str:
+        """The facts as one JSON object (the ``run_facts`` diagnostics value)."""
+        d = asdict(self)
+        if not math.isfinite(d["max_task_error"]):
+            d["max_task_error"] = None
+        return json.dumps(d, sort_keys=True)
+
+    @classmethod
+    def from_json(cls, text: str) -> RunFacts:
+        """Parse :meth:`to_json` output; unknown keys are ignored (older/newer writers).
+
+        Raises:
+            ValueError: not a JSON object with at least mode, steps_planned, steps_done
+                and complete.
+        """
+        try:
+            d = json.loads(text)
+        except json.JSONDecodeError as err:
+            raise ValueError(f"run facts are not JSON: {err}") from err
+        if not isinstance(d, dict):
+            raise ValueError("run facts are not a JSON object")
+        known = {f.name for f in fields(cls)}
+        kwargs = {k: v for k, v in d.items() if k in known}
+        if kwargs.get("max_task_error") is None:
+            kwargs["max_task_error"] = math.nan
+        try:
+            return cls(**kwargs)
+        except TypeError as err:
+            raise ValueError(f"run facts incomplete: {err}") from err
+
+    def with_(self, **changes: Any) -> RunFacts:
+        """A copy with some facts added or changed (e.g. the recorder's, the task error)."""
+        return replace(self, **changes)
+
+    @property
+    def held_share(self) -> float:
+        """Share of integrated steps the watchdog held [-]."""
+        return self.held_steps / self.steps_done if self.steps_done else 0.0
+
+    @property
+    def late_share(self) -> float:
+        """Share of integrated steps that started late [-]."""
+        return self.late_steps / self.steps_done if self.steps_done else 0.0
+
+
+@dataclass(frozen=True)
+class Verdict:
+    """The one verdict of a run: ``outcome`` (see :data:`OUTCOMES`), why, and the exit code."""
+
+    outcome: str
+    reason: str
+    exit_code: ExitCode
+
+    @property
+    def ok(self) -> bool:
+        return self.outcome == "ok"
+
+
+def judge(f: RunFacts) -> Verdict:
+    """The verdict of a run's facts (the table in the module docstring)."""
+    if f.diverged:
+        return Verdict("diverged", f.diverged_reason or "diverged", ExitCode.DIVERGED)
+    if f.interrupted:
+        return Verdict("interrupted", f"interrupted after {f.steps_done} of "
+                       f"{f.steps_planned} steps", ExitCode.INTERRUPTED)
+    if not f.complete:
+        return Verdict("incomplete", f"ended after {f.steps_done} of {f.steps_planned} "
+                       "steps without a final report (a node died?)", ExitCode.FAILURE)
+    if f.foreign_messages:
+        return Verdict("foreign_data", f"{f.foreign_messages} messages from outside the "
+                       "launch reached its topics (dropped from the bag)", ExitCode.UNTRUE)
+    if f.mode == "realtime" and f.held_share > f.held_share_max:
+        return Verdict("behind_realtime", f"could not keep real time: {f.held_share:.0%} of "
+                       f"steps held (at most {f.held_share_max:.1%}), "
+                       f"{f.watchdog_engagements} watchdog engagements, {f.late_steps} late "
+                       "steps", ExitCode.UNTRUE)
+    if not (f.max_task_error <= f.task_error_tol):
+        return Verdict("off_path", f"left the path: max task error {f.max_task_error:.3g} m "
+                       f"> task_error_tol {f.task_error_tol:.3g} m", ExitCode.UNTRUE)
+    return Verdict("ok", "", ExitCode.OK)
+
+
+def verdict_fields(f: RunFacts) -> dict[str, Any]:
+    """The keys every summary and ``--json`` carries about the run's verdict."""
+    v = judge(f)
+    return {"outcome": v.outcome, "outcome_reason": v.reason,
+            "diverged": v.outcome == "diverged", "mode": f.mode,
+            "steps_planned": f.steps_planned, "late_steps": f.late_steps,
+            "held_steps": f.held_steps, "held_share": f.held_share,
+            "watchdog_engagements": f.watchdog_engagements,
+            "foreign_messages": f.foreign_messages, "task_error_tol": f.task_error_tol}
