@@ -241,6 +241,29 @@ def test_a_fabricated_change_flips_the_verdict(claim_id, key, change):
     assert {before, after} == {S.CONFIRMED, S.NOT_CONFIRMED}
 
 
+@pytest.mark.parametrize("tau_min, status, strict", [
+    (-24.0, S.CONFIRMED, True),                # inside [-25, 15]
+    (-25.69, S.CONFIRMED, False),              # the k = 1 run with the t = 0 feed-forward
+    (-28.9, S.CONFIRMED, False),               # inside the plot-reading pad [-29, 19]
+    (-29.1, S.NOT_CONFIRMED, False),           # outside it
+])
+def test_421a_says_whether_the_strict_range_holds(tau_min, status, strict):
+    """4.2.1-a: confirmed within [-25, 15] widened by 10 % of its width; the detail and
+    the numbers say by how much the strict range is left (docs/notes/issue8-timing-t0.md)."""
+    rows = fabricated_rows()
+    _set(rows, ("linear", False, False, 1.0, "robust"), tau_min=tau_min, tau_max=14.79)
+    _set(rows, ("linear", False, False, 2.0, "robust"), tau_min=-23.0, tau_max=11.67)
+    v = _verdicts(rows)["4.2.1-a"]
+    assert v.status == status, (tau_min, v.detail)
+    excess = dict((label, value) for label, value, _ in v.numbers)[
+        "largest excursion beyond [−25, 15]"]
+    assert excess == pytest.approx(max(0.0, -25.0 - tau_min), abs=1e-12)
+    if status == S.CONFIRMED:
+        assert ("strictly" in v.detail) is not strict, v.detail
+    if not strict and status == S.CONFIRMED:
+        assert f"by up to {S._fmt(-25.0 - tau_min)} N·m" in v.detail
+
+
 def test_6d_flips_when_k1_is_cheaper_everywhere():
     rows = fabricated_rows()
     assert _verdicts(rows)["6-d"].status == S.CONFIRMED

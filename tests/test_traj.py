@@ -16,6 +16,7 @@ import pytest
 from redres_core import params as rparams
 from redres_core.errors import ConfigError
 from redres_core.model import robot_from_params
+from redres_core.topics import ns_to_s
 from redres_core.traj import (CircularPath, CubicTiming, HoldPath, LinearPath, Trajectory,
                               path_from_params, trajectory_from_params)
 
@@ -42,12 +43,15 @@ def test_cubic_timing_boundary_conditions(T):
     assert timing(T - eps)[0] == pytest.approx(1.0, abs=1e-15)
     assert timing(eps)[1] == pytest.approx(0.0, abs=1e-8 / T)
     assert timing(T - eps)[1] == pytest.approx(0.0, abs=1e-8 / T)
-    # symmetry of a rest-to-rest cubic: s(T - t) = 1 - s(t), s'(T - t) = s'(t)
+    # symmetry of a rest-to-rest cubic: s(T - t) = 1 - s(t), s'(T - t) = s'(t) on [0, T],
+    # s''(T - t) = -s''(t) inside (0, T) only: at the ends s'' follows the sampling
+    # convention (test_cubic_timing_sampling_convention_at_the_ends)
     for t in np.linspace(0.0, T, 23):
         a, b = timing(t), timing(T - t)
         assert a[0] + b[0] == pytest.approx(1.0, abs=1e-14)
         assert a[1] == pytest.approx(b[1], abs=1e-13 / T)
-        assert a[2] == pytest.approx(-b[2], abs=1e-12 / T**2)
+    for t in np.linspace(0.0, T, 23)[1:-1]:
+        assert timing(t)[2] == pytest.approx(-timing(T - t)[2], abs=1e-12 / T**2)
     # monotone, within [0, 1]
     ss = [timing(t)[0] for t in np.linspace(0.0, T, 101)]
     assert np.all(np.diff(ss) > 0.0) and min(ss) >= 0.0 and max(ss) <= 1.0
@@ -86,8 +90,42 @@ def test_cubic_timing_derivatives_by_finite_differences(T):
 def test_timing_before_zero_and_after_T():
     timing = CubicTiming(2.0)
     assert timing(-1.0) == (0.0, 0.0, 0.0)
+    assert timing(-1e-3) == (0.0, 0.0, 0.0)
+    assert timing(-5e-324) == (0.0, 0.0, 0.0)        # any time before 0 rests
     assert timing(2.0 + 1e-12) == (1.0, 0.0, 0.0)
     assert timing(100.0) == (1.0, 0.0, 0.0)
+
+
+@pytest.mark.parametrize("T", [5.0, 0.7, 13.0])
+@pytest.mark.parametrize("dt", [1e-3, 2.5e-4])
+def test_cubic_timing_sampling_convention_at_the_ends(T, dt):
+    """docs/design.md, "Sampling the reference": the sample at t_i holds on [t_i, t_i+1),
+    so t = 0 starts the motion (s'' = 6/T^2) and t = T is the hold (s'' = 0).
+
+    The values are the seed's expressions (section 4.1) written out here:
+    s = 3 (t/T)^2 - 2 (t/T)^3, s' = 6 t/T^2 - 6 t^2/T^3, s'' = 6/T^2 - 12 t/T^3.
+    """
+    timing = CubicTiming(T)
+    s0, sd0, sdd0 = timing(0.0)
+    assert (s0, sd0) == (0.0, 0.0)
+    assert sdd0 == pytest.approx(6.0 / T**2, rel=1e-15)          # not 0: the motion starts
+    assert timing(T) == (1.0, 0.0, 0.0)                            # the hold
+    t = T - dt                                                     # the last moving step
+    s, sd, sdd = timing(t)
+    assert s == pytest.approx(3 * (t / T) ** 2 - 2 * (t / T) ** 3, rel=1e-14)
+    assert sd == pytest.approx(6 * t / T**2 - 6 * t**2 / T**3, rel=1e-9)
+    assert sdd == pytest.approx(6 / T**2 - 12 * t / T**3, rel=1e-12)
+    assert sdd < 0.0 and sd > 0.0
+    # on the step grid t_i = i dt_ns * 1e-9 (docs/design.md, Time; N dt = T): rows
+    # 0 .. N-1 move, row N and later hold
+    dt_ns, n = round(dt * 1e9), round(T / dt)
+    grid = [ns_to_s(i * dt_ns) for i in range(n + 3)]
+    sdd_rows = np.array([timing(ti)[2] for ti in grid])
+    expect = np.array([6 / T**2 - 12 * ti / T**3 if i < n else 0.0
+                       for i, ti in enumerate(grid)])
+    np.testing.assert_allclose(sdd_rows, expect, rtol=1e-9, atol=1e-12 / T**2)
+    assert sdd_rows[0] == pytest.approx(6.0 / T**2, rel=1e-15)
+    assert np.all(sdd_rows[n:] == 0.0)
 
 
 # ----------------------------------------------------------------------------------

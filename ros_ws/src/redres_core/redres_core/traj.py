@@ -48,14 +48,24 @@ class CubicTiming:
         \sigma = t/T,\quad s = 3\sigma^2 - 2\sigma^3,\quad
         \dot s = \frac{6\sigma - 6\sigma^2}{T},\quad \ddot s = \frac{6 - 12\sigma}{T^2}
 
-    for :math:`0 \le t \le T`; before 0 the path is at its start, after T it holds still.
+    on the half-open interval :math:`0 \le t < T`; the path rests at its start before 0,
+    :math:`(s, \dot s, \ddot s) = (0, 0, 0)`, and holds at its end from T on,
+    :math:`(1, 0, 0)`.
+
+    Sampling on the step grid (docs/design.md, "Sampling the reference"): the plant holds
+    the torque computed from the sample at :math:`t_i` over :math:`[t_i, t_{i+1})`, so a
+    sample stands for the interval that starts at its time. Each end of the motion
+    belongs to the interval it starts: t = 0 is the start of the motion,
+    :math:`(0, 0, 6/T^2)` (the feed-forward of the first step), and t = T is the hold,
+    :math:`(1, 0, 0)`. s and s' are continuous at both ends; only s'' jumps there (a
+    rest-to-rest cubic), and the jump is taken at the first sample of the new interval.
     """
 
     T: float
 
     def __call__(self, t: float) -> tuple[float, float, float]:
-        """Return (s [-], s' [1/s], s'' [1/s^2]) at time t [s]."""
-        if t <= 0.0:
+        """Return (s [-], s' [1/s], s'' [1/s^2]) at time t [s] (intervals [0, T), [T, inf))."""
+        if t < 0.0:
             return 0.0, 0.0, 0.0
         if t >= self.T:
             return 1.0, 0.0, 0.0
@@ -136,7 +146,12 @@ class Trajectory:
     timing: CubicTiming
 
     def sample(self, t: float) -> Reference:
-        """Desired task motion at time t [s] (chain rule, see the module docstring)."""
+        """Desired task motion at time t [s] (chain rule, see the module docstring).
+
+        The one sampling of the reference: the headless simulator and the trajectory node
+        both call it at the step times t_i, and the sample holds on [t_i, t_{i+1})
+        (:class:`CubicTiming`: t = 0 starts the motion, t = T is the hold).
+        """
         s, sd, sdd = self.timing(t)
         d1 = self.path.dr(s)
         return Reference(rd=self.path.r(s), rd_dot=d1 * sd,

@@ -1091,15 +1091,19 @@ def _c_421a(t: Table) -> Any:
     lo, hi = SEED_RANGE
     pad = 0.1 * (hi - lo)
     rows = t.need(("linear", False, False, 1.0), ("linear", False, False, 2.0))
-    nums, ok, strict = [], True, True
+    nums, ok, strict, excess = [], True, True, 0.0
     for r in rows:
         nums += [(f"{_k(r)}: min τ", r["tau_min"], "N·m"), (f"{_k(r)}: max τ", r["tau_max"],
                                                             "N·m")]
         ok &= r["tau_min"] >= lo - pad and r["tau_max"] <= hi + pad and not r["diverged"]
         strict &= r["tau_min"] >= lo and r["tau_max"] <= hi
+        excess = max(excess, lo - r["tau_min"], r["tau_max"] - hi)
+    # the pad stays: with the t = 0 feed-forward the peak is the first torque, which still
+    # leaves the strict range (docs/notes/issue8-timing-t0.md)
+    nums.append(("largest excursion beyond [−25, 15]", excess, "N·m"))
     detail = ("the torques stay in the seed's range" + ("" if strict else
-              " up to the plot-reading tolerance (strictly, they leave [−25, 15])")
-              if ok else "the torques leave the seed's range")
+              " up to the plot-reading tolerance (strictly, they leave [−25, 15] by up "
+              f"to {_fmt(excess)} N·m)") if ok else "the torques leave the seed's range")
     return ok, nums, detail, _ids(rows)
 
 
@@ -1466,7 +1470,8 @@ def _c_6f(t: Table) -> Any:
        "cond(J M^(k−2) Jᵀ) at t = 0 is ≥ 1e3/eps; its finite torques are ≥ 10 % off the "
        "law evaluated in 60-digit arithmetic on the same states, while every robust "
        "k = 20 run's torques are within 1e-9 of it; the literal and robust torques on the "
-       "same states agree (rel. diff ≤ 1e-6) in every robust run with k ≤ 2 and disagree "
+       "same states agree (rel. diff ≤ 1e-6) in every robust run with k ≤ 2 that does not "
+       "diverge and disagree "
        "(≥ 1) in the robust k = 20 run of the seed's setting.")
 def _c_6f_star(t: Table) -> Any:
     all_lits = [r for r in t.rows if r["pinv"] == "literal" and float(r["k"]) == 20.0]
@@ -1479,9 +1484,13 @@ def _c_6f_star(t: Table) -> Any:
     fast = [r for r in lits if r["diverged"] and r["t_end"] <= 0.010]
     worst_t = max(float(r["t_end"]) for r in lits)
     min_cond0 = min(float(r["cond0"]) for r in lits)
-    low = [r for r in t.rows if r["pinv"] == "robust" and float(r["k"]) <= 2.0
-           and math.isfinite(float(r.get("pinv_disagreement", math.nan)))]
+    # a diverging run's last states (|tau| ~ 1e6, cond ~ 1e9) test the literal formula at
+    # its own accuracy limit (cond * eps), not the law: the claim is about runs that track
+    low_all = [r for r in t.rows if r["pinv"] == "robust" and float(r["k"]) <= 2.0
+               and math.isfinite(float(r.get("pinv_disagreement", math.nan)))]
+    low = [r for r in low_all if not r["diverged"]]
     worst_low = max((float(r["pinv_disagreement"]) for r in low), default=math.nan)
+    worst_low_all = max((float(r["pinv_disagreement"]) for r in low_all), default=math.nan)
     dis20 = float(rob.get("pinv_disagreement", math.nan))
     lit_err = [float(r.get("exact_error_finite", math.nan)) for r in lits]
     lit_err_min = min((e for e in lit_err if not math.isnan(e)), default=math.nan)
@@ -1494,7 +1503,9 @@ def _c_6f_star(t: Table) -> Any:
             ("latest stop of a literal k=20 run", worst_t, "s"),
             ("smallest cond(J M^18 Jᵀ) at t = 0", min_cond0, ""),
             ("1/eps", 1.0 / EPS, ""),
-            ("largest literal/robust disagreement, robust runs with k ≤ 2", worst_low, ""),
+            ("largest literal/robust disagreement, robust runs with k ≤ 2 that do not "
+             "diverge", worst_low, ""),
+            ("the same, diverging runs included", worst_low_all, ""),
             ("literal/robust disagreement, robust k=20 (linear, no gravity)", dis20, ""),
             ("robust k=20 (linear, no gravity): max task error", rob["max_task_error"], "m"),
             (f"smallest error of a literal k=20 run's finite torques vs the {EXACT_DPS}-digit "
