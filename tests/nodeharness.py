@@ -21,6 +21,8 @@ from collections.abc import Callable, Iterable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 from rosutil import BIN, Procs, ros_env
 
 _NS = 1_000_000_000
@@ -257,3 +259,53 @@ def diag_status(msgs: Sequence[Any], node: str) -> list[tuple[int, str, dict[str
                 out.append((s.level[0] if isinstance(s.level, bytes) else int(s.level),
                             s.message, {kv.key: kv.value for kv in s.values}))
     return out
+
+
+# --------------------------------------------------------------------------------------
+# the plant's run facts and the watchdog's held steps, read back independently
+# --------------------------------------------------------------------------------------
+#: joint damping of the plant's safe behaviour, as docs/robustness.md states it [N m s/rad]
+SAFE_DAMPING_DOC = 20.0
+
+
+def plant_facts_records(diagnostics: Sequence[Any]) -> list[tuple[Any, Any]]:
+    """``(record, RunFacts)`` of every ``redres_sim`` status of a bag, in bag order; every
+    one of them must carry the facts (``redres_core.verdict.FACTS_KEY``)."""
+    from redres_core.verdict import FACTS_KEY, RunFacts
+
+    out = []
+    for rec in diagnostics:
+        if rec.name != "redres_sim":
+            continue
+        assert FACTS_KEY in rec.values, (rec.t_ns, rec.message, sorted(rec.values))
+        out.append((rec, RunFacts.from_json(rec.values[FACTS_KEY])))
+    return out
+
+
+def final_plant_facts(diagnostics: Sequence[Any]) -> tuple[Any, Any]:
+    """The plant's final status and its facts: the one and only status that says the run
+    ended (complete, diverged or interrupted), which is also its last one; every status
+    before it says ``complete`` false."""
+    recs = plant_facts_records(diagnostics)
+    assert recs, "no redres_sim status in the bag"
+    ended = [i for i, (_, f) in enumerate(recs) if f.complete or f.interrupted]
+    assert ended == [len(recs) - 1], [(r.t_ns, r.message, f) for r, f in recs]
+    return recs[-1]
+
+
+def held_rows(js: Any, damping: float = SAFE_DAMPING_DOC) -> np.ndarray:
+    """Which plant steps of a recorded run the watchdog held, from the bag alone.
+
+    ``joint_states`` row i + 1 carries the torque applied over step i; a held step applies
+    ``-damping * v_i`` (v_i: the velocity of row i), bit for bit. Returns a bool array,
+    one entry per step (len(js) - 1).
+    """
+    return np.array([np.array_equal(js.effort[i + 1], -damping * js.velocity[i])
+                     for i in range(len(js) - 1)], dtype=bool)
+
+
+def runs_of(mask: np.ndarray) -> int:
+    """Number of maximal runs of True in ``mask`` (watchdog engagements: one per run of
+    consecutive held steps)."""
+    m = np.asarray(mask, dtype=bool)
+    return int(np.count_nonzero(m[1:] & ~m[:-1]) + (1 if m.size and m[0] else 0))

@@ -430,3 +430,63 @@ def test_animate_mp4_without_ffmpeg_is_a_clear_error(change_run: tuple[Path, obj
     assert r.returncode == 2
     assert "ffmpeg" in r.stderr and ".gif" in r.stderr and "Traceback" not in r.stderr
     assert not (tmp_path / "a.mp4").exists()
+
+
+def test_compare_refuses_one_bag_and_an_existing_out(gravity_bag: tuple[Path, dict],
+                                                    circular_bag: Path,
+                                                    tmp_path: Path) -> None:
+    r = _run_cli("compare", str(gravity_bag[0]), "--out", str(tmp_path / "one"))
+    assert r.returncode == 2 and "Traceback" not in r.stderr
+    lines = r.stderr.strip().splitlines()
+    assert len(lines) == 1 and "two or more bags" in lines[0], r.stderr
+    assert not (tmp_path / "one").exists()
+    out = tmp_path / "taken"
+    out.mkdir()
+    (out / "keep.txt").write_text("mine")
+    r = _run_cli("compare", str(gravity_bag[0]), str(circular_bag), "--out", str(out))
+    assert r.returncode == 2 and "Traceback" not in r.stderr
+    lines = r.stderr.strip().splitlines()
+    assert len(lines) == 1 and "already exists" in lines[0] and str(out) in lines[0]
+    assert sorted(p.name for p in out.iterdir()) == ["keep.txt"]
+    assert (out / "keep.txt").read_text() == "mine"
+    assert "two or more" in _run_cli("compare", "--help").stdout
+
+
+def test_missing_topic_is_not_also_listed_as_present(change_run: tuple[Path, object],
+                                                     tmp_path: Path) -> None:
+    """/joint_states registered but empty: named missing, not among the topics it has."""
+    _, run = change_run
+    bag = tmp_path / "no_js"
+    with bagio.BagWriter(bag, custom_data=custom_data(run.params, "linear", "launch"),
+                         flush_interval_s=None) as w:
+        for topic in (T.CLOCK, T.JOINT_STATES, T.TORQUE):
+            w.add_topic(topic, T.TOPIC_TYPES[topic])
+        for i in range(5):
+            t = int(run.t_ns[i])
+            w.write(T.CLOCK, t, bagio.clock(t))
+            w.write(T.TORQUE, t, bagio.joint_state(t, run.joint_names, run.q[i], run.v[i],
+                                                   run.tau[i]))
+    r = _run_cli("analyze", str(bag), "--out", str(tmp_path / "an"))
+    assert r.returncode == 2
+    (line,) = r.stderr.strip().splitlines()
+    assert line.count(T.JOINT_STATES) == 1, line
+    assert "missing or empty topics /joint_states" in line
+    assert T.TORQUE in line and T.CLOCK in line       # what it does have
+
+
+def test_figure_titles_and_table_carry_the_outcome(tmp_path: Path) -> None:
+    """A diverging run: DIVERGED with its reason in the header and the figure titles."""
+    from redres_tools.plots import run_title
+
+    bag = tmp_path / "div"
+    rc, _ = _main(["sim", str(LINEAR), "-p", "tau_bound:=60", "-p", "duration:=1.0",
+                   "--out", str(bag)])
+    assert rc == 3
+    s = series_from_bag(bagio.read_bag(bag))
+    assert s.diverged and s.verdict.outcome == "diverged"
+    assert "DIVERGED (|tau|" in run_title(s) and "tau_bound 60" in run_title(s)
+    rc, stdout = _main(["analyze", str(bag), "--out", str(tmp_path / "an"), "--no-plots"])
+    assert rc == 0 and "DIVERGED (|tau|" in stdout
+    m = json.loads((tmp_path / "an" / "metrics.json").read_text())
+    assert (m["outcome"], m["run"]["diverged"]) == ("diverged", True)
+    assert m["diverged_reason"] == m["outcome_reason"]

@@ -20,7 +20,10 @@ ROOT = Path(__file__).resolve().parents[1]
 CONFIG = ROOT / "config"
 REDRES = [sys.executable, "-m", "redres_tools.cli"]
 KEYS = ("max_abs_tau", "rms_tau", "max_task_error", "final_task_error", "max_abs_qdot",
-        "max_cond", "diverged", "t_end", "steps", "wall_s", "rtf")
+        "max_cond", "diverged", "t_end", "steps", "wall_s", "rtf",
+        # the verdict (redres_core.verdict.verdict_fields)
+        "outcome", "outcome_reason", "mode", "late_steps", "held_steps",
+        "watchdog_engagements", "steps_planned")
 
 
 def redres(*args: str, cwd: Path) -> subprocess.CompletedProcess[str]:
@@ -37,6 +40,10 @@ def test_json_is_one_object_with_the_keys_and_matches_the_core(tmp_path: Path) -
     assert set(KEYS) <= set(summary)
     assert summary["steps"] == 400 and summary["t_end"] == pytest.approx(0.4)
     assert summary["diverged"] is False
+    assert (summary["outcome"], summary["outcome_reason"], summary["mode"]) == \
+        ("ok", "", "headless")
+    assert (summary["late_steps"], summary["held_steps"], summary["watchdog_engagements"]) \
+        == (0, 0, 0)
     run = sim.run_headless(P.load_scenario(CONFIG / "linear.yaml",
                                            ["duration:=0.4", "k:=1", "gravity:=false"]))
     expect = run.summary()
@@ -107,10 +114,15 @@ def test_divergence_stops_the_run_and_is_reported(tmp_path: Path) -> None:
     res = redres("sim", str(CONFIG / "linear.yaml"), "-p", "k:=20", "-p", "pinv:=literal",
                  "-p", "gravity:=false", "-p", "damping:=false", "--json", "--no-bag",
                  cwd=tmp_path)
-    assert res.returncode == 0, res.stderr
+    assert res.returncode == 3, res.stderr            # ExitCode.DIVERGED
     summary = json.loads(res.stdout)
     assert summary["diverged"] is True and summary["t_end"] < 1.0
     assert summary["diverged_reason"]
+    assert summary["outcome"] == "diverged"
+    assert summary["outcome_reason"] == summary["diverged_reason"]
+    assert summary["mode"] == "headless" and summary["steps_planned"] == 5000
+    assert summary["steps_done"] == summary["steps"] < 5000
+    assert "diverged" in res.stderr and len(res.stderr.strip().splitlines()) == 1
 
 
 def test_compiled_and_plain_kernels_agree() -> None:
@@ -131,3 +143,57 @@ def test_compiled_and_plain_kernels_agree() -> None:
         scale = float(np.abs(plain[0]).max())
         assert np.abs(fast[0] - plain[0]).max() <= 1e-11 * scale
         assert math.isclose(fast[1], plain[1], rel_tol=1e-8)
+
+
+def test_the_bag_records_the_plant_facts(tmp_path: Path) -> None:
+    """One final /diagnostics status of redres_sim carrying run_facts, as the plant's."""
+    from redres_core.verdict import FACTS_KEY, RunFacts, judge
+
+    from redres_tools.bagverdict import verdict_of_bag
+
+    out = tmp_path / "bag"
+    res = redres("sim", str(CONFIG / "linear.yaml"), "-p", "duration:=0.3", "--out",
+                 str(out), cwd=tmp_path)
+    assert res.returncode == 0, res.stderr
+    data = bagio.read_bag(out)
+    plant = [d for d in data.diagnostics if d.name == "redres_sim"]
+    assert len(plant) == 1 and data.counts["/diagnostics"] == 1
+    status = plant[0]
+    assert status.t_ns == 300_000_000 and status.hardware_id == "redres"
+    assert status.level == 0 and "run complete: 300 steps" in status.message
+    run = sim.run_headless(P.load_scenario(CONFIG / "linear.yaml", ["duration:=0.3"]))
+    assert status.values[FACTS_KEY] == run.facts.to_json()
+    facts = RunFacts.from_json(status.values[FACTS_KEY])
+    assert (facts.mode, facts.steps_planned, facts.steps_done, facts.complete) == \
+        ("headless", 300, 300, True)
+    # the one bag -> verdict path reads it back: the same facts, the same verdict
+    got, verdict = verdict_of_bag(data)
+    assert got == run.facts and verdict == judge(run.facts) and verdict.ok
+    # the torques are those of the run, bit for bit (the status changes nothing else)
+    np.testing.assert_array_equal(data.torque.effort, run.tau)
+
+
+def test_text_summary_states_outcome_mode_and_realtime_counters(tmp_path: Path) -> None:
+    res = redres("sim", str(CONFIG / "hold.yaml"), "-p", "duration:=0.2", "--no-bag",
+                 cwd=tmp_path)
+    assert res.returncode == 0, res.stderr
+    rows = {ln.split("  ")[1].strip(): ln for ln in res.stdout.splitlines()
+            if ln.startswith("  ") and len(ln.split("  ")) > 2}
+    assert "OK" in rows["outcome"] and "headless" in rows["mode"]
+    assert rows["late / held steps"].rstrip().endswith("0 / 0")
+    assert rows["watchdog engagements"].rstrip().endswith("0")
+
+
+def test_off_the_path_exits_4_with_the_reason(tmp_path: Path) -> None:
+    res = redres("sim", str(CONFIG / "linear.yaml"), "-p", "duration:=0.3", "-p",
+                 "task_error_tol:=1e-12", "--json", "--out", str(tmp_path / "bag"),
+                 cwd=tmp_path)
+    assert res.returncode == 4, res.stderr                # ExitCode.UNTRUE
+    summary = json.loads(res.stdout)
+    # the error recorded per step in the bag, maximised here
+    err = bagio.read_bag(tmp_path / "bag").controller_state.column("task_error")
+    assert err.max() > 1e-12
+    assert summary["outcome"] == "off_path" and summary["diverged"] is False
+    assert f"{err.max():.3g} m > task_error_tol 1e-12 m" in summary["outcome_reason"]
+    assert "off_path" in res.stderr and "Traceback" not in res.stderr
+    assert bagio.is_complete(tmp_path / "bag")            # the run is still recorded

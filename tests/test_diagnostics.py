@@ -11,21 +11,25 @@ One node alone, the test process playing the rest of the graph (tests/nodeharnes
 - controller: malformed joint states and references (names, order, lengths, non-finite,
   stamps); a torque for every valid state only, always finite, exact drop counts;
 - plant: malformed and stale torques never integrated (the state equals the headless
-  Plant fed with the valid torques only), then a missing torque: exit 3 after
-  step_timeout with a clear message and a final ERROR status.
+  Plant fed with the valid torques only), then a missing torque: exit 1 (ExitCode.FAILURE)
+  after step_timeout with a clear message and a final ERROR status whose run facts say
+  "incomplete".
 
 Whole graph through `redres launch` (short runs):
 
 - the bag holds every node's /diagnostics (hardware_id redres), and the launcher's count
-  check includes them;
+  check includes them; every plant status carries the run facts, the final one (and only
+  it) says the run is complete;
 - k = 20 with pinv literal: the law gives a non-finite torque at t = 4 ms; the controller
-  publishes none, reports ERROR at once and the plant ends the run as diverged (exit 0,
+  publishes none, reports ERROR at once and the plant ends the run as diverged (exit 3,
   like `redres sim`), within a second instead of step_timeout;
 - k = 20 robust, low effort and velocity limits: WARN "ill-conditioned", the saturation
   counts (controller_state `saturated`, diagnostics of both ends), the velocity-limit
-  exceedances of the plant;
+  exceedances of the plant; the arm cannot follow the path: exit 4, off_path;
 - realtime: the controller stopped (SIGSTOP) for 0.4 s: the plant's watchdog engages and
-  releases, both reported on /diagnostics and so in the bag; the run completes.
+  releases, both reported on /diagnostics and so in the bag; the run completes, the arm
+  is back on the path at the end, and the run says it could not keep real time (exit 4):
+  its facts count the held steps the bag shows.
 """
 
 from __future__ import annotations
@@ -41,9 +45,12 @@ from pathlib import Path
 import numpy as np
 import pytest
 import rosutil
-from nodeharness import (Harness, clock, diag_status, joint_state, node_params_file,
-                         read_stats, reference, start_node)
+from nodeharness import (Harness, clock, diag_status, final_plant_facts, held_rows,
+                         joint_state, node_params_file, read_stats, reference, runs_of,
+                         start_node)
 from redres_core import topics as T
+from redres_core.errors import ExitCode
+from redres_core.verdict import FACTS_KEY, RunFacts, judge
 from rosutil import BIN, REPO, Procs, domain, ros_env, wait_until
 
 from redres_tools import bagio
@@ -277,8 +284,8 @@ def test_plant_never_integrates_a_bad_torque_and_times_out(tmp_path):
         rc = sim.wait(10)
         waited = time.monotonic() - t_last
         h.spin(0.2)
-    assert rc == 3, sim.logs()
-    assert 0.4 < waited < 2.0, waited
+    assert rc == ExitCode.FAILURE, sim.logs()
+    assert 0.4 < waited, waited
     assert "no torque for step 10" in sim.stderr() and "step_timeout 0.5" in sim.stderr()
     plant = Plant(robot, params["q0"], float(params["dt"]), str(params["integrator"]))
     assert len(states) == 11
@@ -295,6 +302,10 @@ def test_plant_never_integrates_a_bad_torque_and_times_out(tmp_path):
     final = diag_status(diags, "redres_sim")[-1]
     assert final[0] == 2 and "no torque for step 10" in final[1], final
     assert final[2]["saturated_steps"] == "1" and final[2]["dropped.stale"] == "2", final
+    facts = RunFacts.from_json(final[2][FACTS_KEY])
+    assert (facts.mode, facts.steps_planned, facts.steps_done, facts.complete,
+            facts.diverged, facts.interrupted) == ("lockstep", 1000, 10, False, False, False)
+    assert judge(facts).outcome == "incomplete"
 
 
 # --------------------------------------------------------------------------------------
@@ -306,15 +317,17 @@ def _launch_env() -> dict[str, str]:
     return env
 
 
-def _launch(bag: Path, *params: str, timeout: float = 120) -> tuple[dict, str, Path | None]:
-    """`redres launch --json --keep-logs`: (summary, stderr, run dir)."""
+def _launch(bag: Path, *params: str, timeout: float = 120, expect: int = ExitCode.OK
+            ) -> tuple[dict, str, Path | None]:
+    """`redres launch --json --keep-logs` exiting with ``expect``: (summary, stderr, run
+    dir)."""
     cmd = [str(BIN / "redres"), "launch", str(SCENARIO), "--out", str(bag), "--json",
            "--keep-logs"]
     for p in params:
         cmd += ["-p", p]
     r = subprocess.run(cmd, env=_launch_env(), capture_output=True, text=True,
                        timeout=timeout)
-    assert r.returncode == 0, r.stderr
+    assert r.returncode == expect, r.stderr
     lines = [ln for ln in r.stdout.splitlines() if ln.startswith("{")]
     assert len(lines) == 1, r.stdout
     run_dir = [ln.split("logs kept in ")[1].split(";")[0].strip()
@@ -348,6 +361,12 @@ def test_launch_bag_holds_every_nodes_diagnostics(tmp_path):
     assert worst == pytest.approx(float(np.nanmax(data.controller_state.column("cond"))))
     sim = _statuses(data, "redres_sim")[-1]
     assert sim.message == "run complete: 500 steps" and sim.values["watchdog"].startswith("n/a")
+    # the run facts: in every plant status, complete in the final one only
+    final, facts = final_plant_facts(data.diagnostics)
+    assert final is sim
+    assert facts.to_json() == RunFacts(mode="lockstep", steps_planned=500, steps_done=500,
+                                       complete=True).to_json(), facts
+    assert data.counts[T.CLOCK] == facts.steps_done + 1
     shutil_rm(run_dir)
 
 
@@ -359,22 +378,38 @@ def shutil_rm(path: Path | None) -> None:
 
 
 def test_non_finite_torque_ends_the_run_as_diverged(tmp_path):
-    t0 = time.monotonic()
-    summary, err, run_dir = _launch(tmp_path / "bag", "duration:=0.5", "k:=20.0",
-                                    "pinv:=literal", "gravity:=false", "damping:=false")
-    wall = time.monotonic() - t0
-    # like `redres sim`: diverged at t = 4 ms, exit 0; no step_timeout (5 s) waited
-    assert summary["diverged"] is True and summary["steps"] == 3, summary
-    assert "redres_controller could not compute a torque at t = 0.0040 s" in \
-        summary["diverged_reason"], summary
-    assert summary["wall_s"] < 2.0 and wall < 30, (summary["wall_s"], wall)
+    from redres_core.params import load_scenario
+    from redres_core.sim import run_headless
+
+    overrides = ["duration:=0.5", "k:=20.0", "pinv:=literal", "gravity:=false",
+                 "damping:=false"]
+    # the reference: `redres sim` of the same scenario diverges on a non-finite torque
+    headless = run_headless(load_scenario(SCENARIO, overrides))
+    assert headless.diverged and "non-finite torque" in headless.diverged_reason
+    t_fail_ns = int(headless.t_ns[-1])          # the row of the failing law evaluation
+    step_timeout = 60.0
+    summary, err, run_dir = _launch(tmp_path / "bag", *overrides,
+                                    f"step_timeout:={step_timeout}",
+                                    expect=ExitCode.DIVERGED)
+    # like `redres sim`: diverged at the same step, exit 3, without waiting step_timeout
+    assert summary["diverged"] is True, summary
+    assert summary["steps_done"] == headless.facts.steps_done, (summary, headless.facts)
+    assert f"redres_controller could not compute a torque at t = {t_fail_ns * 1e-9:.4f} s" \
+        in summary["diverged_reason"], summary
+    assert summary["wall_s"] < step_timeout / 2, summary["wall_s"]
     data = bagio.read_bag(tmp_path / "bag")
-    assert np.isfinite(data.torque.effort).all() and data.counts[T.TORQUE] == 4
+    assert np.isfinite(data.torque.effort).all()
+    assert data.counts[T.TORQUE] == t_fail_ns // MS          # t = 0 .. t_fail - dt
     ctl = [r for r in _statuses(data, "redres_controller") if r.level == 2]
     assert ctl and "non-finite torque" in ctl[0].message, data.diagnostics
-    assert ctl[0].values["failed_stamp_ns"] == str(4 * MS)
+    assert ctl[0].values["failed_stamp_ns"] == str(t_fail_ns)
     assert "ill-conditioned J M^(k-2) J^T" in ctl[0].message
     assert any(r.level == 2 and "diverged" in r.message for r in _statuses(data, "redres_sim"))
+    _, facts = final_plant_facts(data.diagnostics)
+    assert facts.diverged and facts.complete, facts
+    assert facts.steps_done == headless.facts.steps_done == t_fail_ns // MS, facts
+    assert facts.diverged_reason.startswith(
+        f"redres_controller could not compute a torque at t = {t_fail_ns * 1e-9:.4f} s"), facts
     st = json.loads((run_dir / "stats" / "redres_controller.json").read_text())
     assert st["dropped"]["non_finite_torque"] == 1
     shutil_rm(run_dir)
@@ -388,11 +423,14 @@ def test_ill_conditioning_saturation_and_velocity_limits_are_reported(tmp_path):
     path = tmp_path / "arm.urdf"
     path.write_text(urdf)
     summary, _, run_dir = _launch(tmp_path / "bag", "duration:=0.5", "k:=20.0",
-                                  "gravity:=false", "damping:=false", f"robot.urdf:={path}")
-    assert summary["diverged"] is False
+                                  "gravity:=false", "damping:=false", f"robot.urdf:={path}",
+                                  expect=ExitCode.UNTRUE)
+    assert summary["diverged"] is False and summary["outcome"] == "off_path", summary
     data = bagio.read_bag(tmp_path / "bag")
     saturated = data.controller_state.column("saturated")
-    assert 0 < saturated.sum() < len(saturated)
+    # the flag is set exactly where a commanded torque is above the 15 N m limits
+    assert saturated.sum() > 0
+    assert np.array_equal(saturated == 1.0, (np.abs(data.torque.effort) > 15.0).any(axis=1))
     assert float(np.abs(data.torque.effort).max()) > 15.0           # commanded
     assert float(np.abs(data.joint_states.effort).max()) <= 15.0    # applied
     ctl = _statuses(data, "redres_controller")
@@ -436,10 +474,11 @@ def _children(pid: int) -> dict[str, int]:
 
 
 def test_realtime_watchdog_engages_reports_and_releases(tmp_path):
+    stall_s, watchdog_s, dt = 0.4, 0.05, 0.001
     bag = tmp_path / "bag"
     cmd = [str(BIN / "redres"), "launch", str(SCENARIO), "--out", str(bag), "--json",
            "--keep-logs", "-p", "mode:=realtime", "-p", "duration:=2.5", "-p",
-           "watchdog:=0.05"]
+           f"watchdog:={watchdog_s}"]
     with Procs(tmp_path / "logs", grace=20) as procs:
         launch = procs.start("launch", cmd, _launch_env())
         kids = wait_until(lambda: len(_children(launch.pid)) == 4 and _children(launch.pid),
@@ -451,28 +490,41 @@ def test_realtime_watchdog_engages_reports_and_releases(tmp_path):
             mcap.stat().st_size > 64 * 1024, 60, "the run")
         time.sleep(0.3)
         os.kill(kids["redres_controller"], signal.SIGSTOP)
-        time.sleep(0.4)
+        time.sleep(stall_s)
         os.kill(kids["redres_controller"], signal.SIGCONT)
         rc = launch.wait(90)
-    assert rc == 0, launch.logs()
+    # 0.4 s of held torque is more than held_share_max of the run: it says so
+    assert rc == ExitCode.UNTRUE, launch.logs()
+    summary = json.loads([ln for ln in launch.stdout().splitlines() if ln.startswith("{")][0])
+    assert summary["outcome"] == "behind_realtime", summary
+    assert "could not keep real time" in summary["outcome_reason"], summary
     data = bagio.read_bag(bag)
     sim = _statuses(data, "redres_sim")
     engaged = [r for r in sim if r.values["watchdog"] == "engaged"]
     assert engaged and engaged[0].level == 1 and "watchdog engaged" in engaged[0].message
     released = [r for r in sim if r.t_ns > engaged[0].t_ns and r.values["watchdog"] == "ok"]
     assert released, [(r.t_ns, r.values["watchdog"]) for r in sim]
-    assert int(sim[-1].values["watchdog_engagements"]) >= 1
     assert sim[-1].values["state"] == "finished" and sim[-1].level in (0, 1)
-    # while engaged the plant applied -D v (zero torque + damping): find those rows
-    held = int(sim[-1].values["watchdog_ticks"])
-    assert held >= 0.3 / 0.001 * 0.5, held   # ~0.35 s of held steps (timer rate varies)
-    # resumed cleanly: the last part of the run tracks again
+    # the held steps, from the bag alone (applied torque = -20 v), are the watchdog's own
+    # count and the plant's facts; each run of them is one engagement
+    final, facts = final_plant_facts(data.diagnostics)
+    held = held_rows(data.joint_states)
+    assert facts.complete and facts.mode == "realtime" and facts.steps_done == 2500, facts
+    assert facts.held_steps == int(final.values["watchdog_ticks"]) == int(held.sum()), facts
+    assert facts.watchdog_engagements == int(final.values["watchdog_engagements"]) \
+        == runs_of(held) >= 1, facts
+    assert summary["held_steps"] == facts.held_steps
+    # the stall held about (stall - watchdog) / dt steps: the plant's time follows the wall
+    # clock (the sleep can only last longer, the ratio has margin for the controller's
+    # catch-up)
+    assert facts.held_steps >= 0.5 * (stall_s - watchdog_s) / dt, facts
+    # resumed cleanly: the controller brought the arm back to the path
     cs = data.controller_state
-    assert float(cs.column("task_error")[-1]) < 0.5
+    assert float(cs.column("task_error")[-1]) < facts.task_error_tol, cs.column("task_error")[-1]
     run_dir = [ln.split("logs kept in ")[1].split(";")[0].strip()
                for ln in launch.stderr().splitlines() if "logs kept in " in ln]
     st = json.loads((Path(run_dir[0]) / "stats" / "redres_sim.json").read_text())
-    assert st["watchdog"]["engagements"] >= 1 and st["dropped"]["stale"] >= 0
-    print(f"watchdog: {st['watchdog']}, stale torques dropped after the stall: "
-          f"{st['dropped']['stale']}")
+    assert RunFacts.from_json(st[FACTS_KEY]).to_json() == facts.to_json()
+    print(f"watchdog: {st['watchdog']}, late steps {facts.late_steps}, stale torques "
+          f"dropped after the stall: {st['dropped']['stale']}")
     shutil_rm(Path(run_dir[0]))

@@ -12,8 +12,8 @@
   JointState/JointTrajectory/Clock messages (publisher with the contract's QoS) at their
   subscriptions. Then every node process is still alive, every torque the controller
   published is finite, the run completes, and the bag is complete with exactly what the
-  nodes published plus what the fuzzer published on each topic (the launcher's check with
-  the fuzzer's messages added).
+  nodes published; every message of the fuzzer (a process outside the launch) is dropped
+  by the recorder and counted, so the run's verdict is ``foreign_data``.
 
 Bounded: 60 parameter examples, 150 message examples; ``REDRES_FUZZ_SEED`` replays a run
 (the seed is printed).
@@ -101,7 +101,7 @@ def test_param_set_refuses_hostile_values(tmp_path):
                 if p.poll() is None:
                     p.kill()
         wrong = [(node, name, value, rc, err.strip()) for (node, name, value, why), rc, out,
-                 err in results if rc != 1 or "Setting parameter failed: " not in err
+                 err in results if rc != 2 or "Setting parameter failed: " not in err
                  or why not in err or "Traceback" in err]
         assert not wrong, "\n".join(map(str, wrong))
         for n, child in nodes.items():
@@ -459,22 +459,26 @@ def _fuzz_launch_class():
             return expected
 
         def _verify(self) -> None:
-            # the launcher's check: the bag holds exactly the nodes' messages, plus the
-            # fuzzer's; one message per step and step topic from the nodes
+            # the launcher's check: the bag holds exactly the nodes' messages; the fuzzer
+            # (this process, not a member of the launch) is foreign: every message of it
+            # on a recorded topic is dropped and counted, none reaches the bag
             report = self.recorder_report
             if report is None or report.get("error"):
                 raise LaunchError(f"recorder report: {report}")
             if not is_complete(self.bag):
                 raise LaunchError(f"bag {self.bag} is not complete")
             counts = report.get("counts", {})
+            foreign = report.get("foreign", {})
             nodes_only = Launch._expected_counts(self)
             fuzz = self.fuzzer.published if self.fuzzer else {}
             bad = []
             for topic in list(PUBLISHER_OF) + [T.DIAGNOSTICS]:
-                want = nodes_only.get(topic, 0) + fuzz.get(topic, 0)
-                if int(counts.get(topic, 0)) != want:
-                    bad.append(f"{topic}: nodes {nodes_only.get(topic)} + fuzzer "
-                               f"{fuzz.get(topic, 0)} != bag {counts.get(topic, 0)}")
+                if int(counts.get(topic, 0)) != nodes_only.get(topic, 0):
+                    bad.append(f"{topic}: nodes {nodes_only.get(topic)} != bag "
+                               f"{counts.get(topic, 0)}")
+                if int(foreign.get(topic, 0)) != fuzz.get(topic, 0):
+                    bad.append(f"{topic}: fuzzer {fuzz.get(topic, 0)} != foreign "
+                               f"{foreign.get(topic, 0)}")
             run = self.stats.get("redres_sim", {}).get("run", {})
             steps = int(run.get("steps", -1)) + 1
             for topic in PUBLISHER_OF if run.get("complete") and not run.get("diverged") \
@@ -483,10 +487,6 @@ def _fuzz_launch_class():
                     bad.append(f"{topic}: {nodes_only.get(topic)} for {steps} steps")
             if bad:
                 raise LaunchError("; ".join(bad))
-
-        def _summarize(self, wall: float) -> dict[str, Any]:
-            # read_bag refuses the fuzzer's joint states (other names): no metrics here
-            return {"wall_s": wall, "run": self.stats.get("redres_sim", {}).get("run")}
 
     return FuzzLaunch
 
@@ -524,6 +524,11 @@ def test_fuzz_running_graph(tmp_path):
     print("fuzz timeline:", [(k, round(t - t0, 2)) for k, t in fz.timeline],
           "launch phases:", launch.timings)
     assert fz.error is None, f"seed {seed_value}:\n{fz.error}"
+    # the fuzzer is foreign to the launch: the run says so (none of it is in the bag)
+    assert result.summary["outcome"] == "foreign_data", result.summary
+    assert result.summary["foreign_messages"] == sum(fz.published.values()), \
+        (result.summary["foreign_messages"], fz.published)
+    assert result.exit_code == 4
     assert all(fz.alive_after.values()), fz.alive_after
     assert fz.torques > 100 and fz.non_finite == 0, (fz.torques, fz.non_finite)
     # and every torque of the run, in the bag (the count check proved it holds them all)
@@ -544,8 +549,9 @@ def test_fuzz_running_graph(tmp_path):
             assert np.isfinite(m.effort).all(), m
     assert controller_torques == result.stats["redres_controller"]["published"][T.TORQUE]
     assert controller_torques == 5001
-    run = result.summary["run"]
+    run = result.stats["redres_sim"]["run"]
     assert run["complete"] and not run["diverged"] and run["steps"] == 5000, run
+    assert result.summary["steps"] == 5000, result.summary
     assert fz.published.get(T.CLOCK, 0) + fz.published.get(T.JOINT_STATES, 0) > 0
     dropped = {n: {k: v for k, v in result.stats[n]["dropped"].items() if v}
                for n in NODES}

@@ -7,8 +7,10 @@ short scenarios.
   controller_state k column changes once and the torques before/after equal the law
   recomputed offline with the old/new k on the bag's q, v and reference rows;
 - two launches at once (domains picked by the launcher) do not disturb each other;
-- SIGINT to `redres launch` mid-run: exit 130, a complete readable bag, no process left;
+- on a terminal (stderr a pty) a progress line (simulated time, steps/s, ETA) that is
+  erased before the summary; nothing of it when stderr is a pipe or with --json;
 - a node dying mid-run: exit 1 naming it; bad input: exit 2 before anything starts.
+(SIGINT mid-run: tests/test_interrupted.py.)
 """
 
 from __future__ import annotations
@@ -130,8 +132,15 @@ def test_launch_short_run(tmp_path):
     assert summary["max_task_error"] < 5e-3
     sim_keys = {"max_abs_tau", "rms_tau", "max_task_error", "final_task_error",
                 "max_abs_qdot", "max_cond", "effort", "diverged", "t_end", "steps",
-                "wall_s", "rtf", "diverged_reason", "scenario", "bag"}
+                "wall_s", "rtf", "diverged_reason", "scenario", "bag",
+                "outcome", "outcome_reason", "mode", "late_steps", "held_steps",
+                "watchdog_engagements", "steps_planned"}
     assert sim_keys <= set(summary)
+    assert (summary["outcome"], summary["mode"], summary["steps_planned"]) == \
+        ("ok", "lockstep", 500)
+    assert (summary["late_steps"], summary["held_steps"]) == (0, 0)
+    # stderr is a pipe: no progress line
+    assert "ETA" not in r.stderr and "\r" not in r.stderr
 
     assert bagio.is_complete(bag)
     data = bagio.read_bag(bag)
@@ -173,7 +182,8 @@ def test_swap_k_mid_run(tmp_path):
             if bad_p.poll() is None:
                 bad_p.kill()
                 bad_p.wait()
-        assert bad_p.returncode == 1 and "Setting parameter failed" in bad_err, bad_err
+        # a refused value is bad input: ExitCode.USAGE (issue 8 part 5)
+        assert bad_p.returncode == 2 and "Setting parameter failed" in bad_err, bad_err
         assert ok.returncode == 0 and "Set parameter successful" in ok.stdout, ok
         assert launch.poll() is None, "run ended before the swap; lengthen duration"
         assert launch.wait(240) == 0, launch.logs()
@@ -231,25 +241,47 @@ def test_two_launches_at_once(tmp_path):
                                rtol=0, atol=1e-9)
 
 
-def test_sigint_mid_run_keeps_bag(tmp_path):
+def test_progress_on_a_terminal(tmp_path):
+    """stderr a pty: the progress line comes and goes; the summary still prints."""
+    import pty
+    import threading
+
     bag = tmp_path / "bag"
-    with Procs(tmp_path / "logs", grace=20) as procs:
-        launch = procs.start("launch", _launch_cmd(bag, "duration:=5.0", extra=("--keep-logs",)),
-                             _env())
-        _wait_recording(bag, launch)
-        launch.signal(signal.SIGINT)
-        rc = launch.wait(30)
-    assert rc == 130, launch.logs()
-    assert "interrupted" in launch.stderr() and launch.stdout().strip() == ""
-    assert bagio.is_complete(bag)
-    data = bagio.read_bag(bag)
-    n = data.counts[T.CLOCK]
-    assert 0 < n < 5001
-    assert abs(data.counts[T.TORQUE] - n) <= 1 and data.counts[T.JOINT_STATES] == n
-    run_dir = [ln.split("logs kept in ")[1].strip() for ln in launch.stderr().splitlines()
-               if "logs kept in " in ln]
-    assert run_dir, launch.stderr()
-    assert _processes_mentioning(run_dir[0]) == []
+    master, slave = pty.openpty()
+    cmd = [str(BIN / "redres"), "launch", str(SCENARIO), "--out", str(bag), "-p",
+           "duration:=3.0"]
+    proc = subprocess.Popen(cmd, env=_env(), stdout=subprocess.PIPE, stderr=slave,
+                            stdin=subprocess.DEVNULL, text=True)
+    os.close(slave)
+    chunks: list[bytes] = []
+
+    def read() -> None:
+        while True:
+            try:
+                data = os.read(master, 4096)
+            except OSError:
+                return
+            if not data:
+                return
+            chunks.append(data)
+
+    reader = threading.Thread(target=read, daemon=True)
+    reader.start()
+    try:
+        out, _ = proc.communicate(timeout=240)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+        reader.join(10)
+        os.close(master)
+    err = b"".join(chunks).decode(errors="replace")
+    assert proc.returncode == 0, err
+    lines = [seg for seg in err.split("\r") if "steps/s" in seg and "ETA" in seg]
+    assert lines, err
+    assert any("t = " in seg and "/ 3.00 s" in seg for seg in lines), lines
+    assert "\r\x1b[K" in err                     # erased before anything else
+    assert "outcome" in out and "OK" in out and "steps/s" in out
 
 
 def test_node_death_is_reported(tmp_path):
@@ -287,3 +319,45 @@ def test_bad_input_exits_2_before_start(tmp_path):
     assert r.returncode == 2 and "cannot create bag folder" in r.stderr, r.stderr
     for r_ in (r,):
         assert "Traceback" not in r_.stderr
+
+
+def test_progress_line_and_when_it_is_shown(monkeypatch):
+    """The line's numbers from reports written here; --json or a pipe: no progress."""
+    import argparse
+    import io
+
+    from redres_tools import cmd_launch, launcher
+
+    p = launcher._Progress(io.StringIO(), 0.001, 5000)
+    assert "waiting for the plant's first report" in p.line(0.0)
+    p.started(100.0)
+    p.update(1000, 102.0)                       # 1000 steps in 2 s: 500 steps/s
+    assert p.line(102.0) == ("redres launch: t = 1.00 / 5.00 s  500 steps/s  ETA 8 s")
+    assert p.line(105.0).endswith("ETA 5 s")    # counts down between reports
+    assert p.line(200.0).endswith("ETA 0 s")    # never negative
+    p.update(900, 103.0)                        # an older report changes nothing
+    assert p.step == 1000
+    p.draw(103.0)
+    p.clear()
+    assert p.out.getvalue().startswith("\rredres launch: t = 1.00") and \
+        p.out.getvalue().endswith("\r\x1b[K")
+
+    seen = []
+
+    class Tty(io.StringIO):
+        def isatty(self) -> bool:
+            return True
+
+    def fake_launch(opts, **_):
+        seen.append(opts.progress)
+        raise launcher.LaunchError("stop here", 1)
+
+    monkeypatch.setattr(launcher, "launch", fake_launch)
+    for json_flag, tty, want in ((False, True, True), (True, True, False),
+                                 (False, False, False)):
+        monkeypatch.setattr("sys.stderr", Tty() if tty else io.StringIO())
+        args = argparse.Namespace(scenario=str(SCENARIO), param=[], out=None, timeout=None,
+                                  keep_logs=False, json=json_flag)
+        with pytest.raises(launcher.LaunchError):
+            cmd_launch.cmd_launch(args)
+        assert seen[-1] is want, (json_flag, tty)

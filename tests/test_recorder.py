@@ -7,6 +7,7 @@ without loss once flushed)."""
 from __future__ import annotations
 
 import json
+import os
 import signal
 import textwrap
 import time
@@ -23,7 +24,8 @@ N = 200
 
 # Publishes N steps of /clock, /joint_states, /redres/reference, /redres/torque,
 # /redres/controller_state (t_i = i ms), one parameter change, one declaration-only
-# event, one /diagnostics message stamped with wall-clock time. argv: N, delay_s per step.
+# event, one /diagnostics message stamped with wall-clock time. argv: N, delay_s per step,
+# [linger_s after the acks, offset added to every /joint_states position[0]].
 PUBLISHER = textwrap.dedent("""
     import sys, time
     import rclpy
@@ -37,6 +39,7 @@ PUBLISHER = textwrap.dedent("""
     from rcl_interfaces.msg import ParameterEvent, Parameter, ParameterValue
     from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
     n_steps, delay = int(sys.argv[1]), float(sys.argv[2])
+    offset = float(sys.argv[4]) if len(sys.argv) > 4 else 0.0
     rclpy.init()
     node = Node("tiny_graph")
     # the contract's QoS (docs/design.md): reliable, KEEP_ALL, transient-local
@@ -62,7 +65,7 @@ PUBLISHER = textwrap.dedent("""
         return m
     for i in range(n_steps):
         pubs["/clock"].publish(Clock(clock=stamp(i)))
-        pubs["/joint_states"].publish(js(i, ["joint1", "joint2", "joint3"], 0.0))
+        pubs["/joint_states"].publish(js(i, ["joint1", "joint2", "joint3"], offset))
         r = JointTrajectory(); r.header.stamp = stamp(i); r.joint_names = ["x", "y"]
         p = JointTrajectoryPoint(); p.positions = [1.0 * i, 2.0]; p.velocities = [0.0, 0.0]
         p.accelerations = [0.0, 0.0]; p.effort = [0.5, 0.1]
@@ -119,7 +122,7 @@ def test_stamp_is_first_in_every_contract_type():
 
 
 def _start_recorder(procs: Procs, env: dict[str, str], tmp, name: str = "rec",
-                    expected: bool = False):
+                    expected: bool = False, extra: tuple[str, ...] = ()):
     bag = tmp / f"{name}_bag"
     custom = tmp / "custom.json"
     custom.write_text(json.dumps({T.META_SCENARIO: "tiny", T.META_SOURCE: "test"}))
@@ -128,7 +131,7 @@ def _start_recorder(procs: Procs, env: dict[str, str], tmp, name: str = "rec",
             str(custom), "--ready-file", str(ready), "--counts-file", str(tmp / f"{name}.counts")]
     if expected:
         args += ["--expected-file", str(tmp / f"{name}.expected")]
-    child = procs.start(name, args, env)
+    child = procs.start(name, args + list(extra), env)
     wait_until(lambda: ready.exists() or child.poll() is not None, 30, "recorder ready")
     assert child.poll() is None, child.logs()
     return child, bag
@@ -244,12 +247,14 @@ def test_sigkill_keeps_flushed_data(tmp_path):
 
 
 def test_recorder_in_process(tmp_path):
-    """`Recorder` is importable and usable in-process (own context, EventsExecutor)."""
+    """`Recorder` is importable and usable in-process (own context, `Recorder.spin_once`)."""
     import rclpy
     from rclpy.node import Node
     from rosgraph_msgs.msg import Clock
 
-    from redres_tools.recorder import Recorder, _make_executor
+    from rclpy.executors import SingleThreadedExecutor
+
+    from redres_tools.recorder import Recorder
 
     with domain() as dom:
         ctx = rclpy.Context()
@@ -264,8 +269,7 @@ def test_recorder_in_process(tmp_path):
             pub = node.create_publisher(Clock, T.CLOCK, QoSProfile(
                 history=HistoryPolicy.KEEP_ALL, reliability=ReliabilityPolicy.RELIABLE,
                 durability=DurabilityPolicy.TRANSIENT_LOCAL))
-            ex = _make_executor(ctx)
-            ex.add_node(rec.node)
+            ex = SingleThreadedExecutor(context=ctx)   # the publisher's; the recorder spins itself
             ex.add_node(node)
             wait_until(lambda: pub.get_subscription_count() >= 1, 10, "match")
             for i in range(20):
@@ -274,7 +278,7 @@ def test_recorder_in_process(tmp_path):
                 pub.publish(msg)
             deadline = time.monotonic() + 10
             while rec.counts[T.CLOCK] < 20 and time.monotonic() < deadline:
-                ex.spin_once(timeout_sec=0.05)
+                rec.spin_once(0.05)
             ex.shutdown()
             node.destroy_node()
             rec.close()
@@ -282,3 +286,131 @@ def test_recorder_in_process(tmp_path):
             rclpy.shutdown(context=ctx)
     assert rec.counts[T.CLOCK] == 20
     assert bagio.is_complete(tmp_path / "bag")
+
+
+def test_keeps_only_the_launch_processes(tmp_path):
+    """Two processes run the same publisher node ``tiny_graph`` (same name, same topics);
+    the members file names only the first's pid: the bag holds exactly the first's
+    messages (its /joint_states offset is 0, the other's 1000), the second's are dropped
+    and counted, per topic and in the bag's custom_data (metadata.yaml and MCAP record).
+    The members file is written after the recorder started (as the launcher does)."""
+    members = tmp_path / "members.json"
+    with domain() as dom, Procs(tmp_path) as procs:
+        env = ros_env(dom)
+        rec, bag = _start_recorder(procs, env, tmp_path, expected=True,
+                                   extra=("--members-file", str(members)))
+        (tmp_path / "rec.expected").write_text(json.dumps({t: N for t in T.STEP_TOPICS}))
+        own = procs.start("own", python_child(PUBLISHER) + [str(N), "0", "30", "0"], env)
+        members.write_text(json.dumps({"nodes": {"tiny_graph": own.pid}}))
+        other = procs.start("other", python_child(PUBLISHER) + [str(N), "0", "30", "1000"],
+                            env)
+        for pub in (own, other):
+            wait_until(lambda p=pub: "published" in p.stdout() or p.poll() is not None, 90,
+                       "publisher done")
+            assert "published" in pub.stdout(), pub.logs()
+        assert procs.stop(rec, signal.SIGINT, grace=15) == 0, rec.logs()
+        report = rec.last_json()
+    assert report["identity_checked"] is True and report["pending"] == 0, report
+    for topic in T.STEP_TOPICS:
+        assert report["counts"][topic] == N and report["foreign"][topic] == N, report
+    # the other's parameter change and diagnostics are foreign; its declaration is not
+    assert report["foreign"][T.PARAMETER_EVENTS] == 1, report
+    assert report["foreign"][T.DIAGNOSTICS] == 1, report
+    assert report["foreign_total"] == 5 * N + 2
+    assert report["counts"][T.PARAMETER_EVENTS] == 1 and report["counts"][T.DIAGNOSTICS] == 1
+    assert list(report["foreign_sources"]) == [f"/tiny_graph (pid % 65536 = "
+                                               f"{other.pid & 0xFFFF})"], report
+    data = bagio.read_bag(bag)
+    assert np.array_equal(data.joint_states.position[:, 0], np.arange(N, dtype=float))
+    assert data.custom_data[T.META_FOREIGN] == str(5 * N + 2)
+    from mcap.reader import make_reader
+
+    with open(bag / f"{bag.name}_0.mcap", "rb") as fh:
+        records = [m.metadata for m in make_reader(fh).iter_metadata() if m.name == "redres"]
+    assert records[-1][T.META_FOREIGN] == str(5 * N + 2)
+    assert records[-1][T.META_SCENARIO] == "tiny"
+
+
+def test_identity_and_start_on_clock_in_process(tmp_path):
+    """In one process (one pid): the member node's messages are kept, another node's are
+    dropped (the graph's node name decides); the Fast DDS GID carries the pid; with
+    ``start_on_clock`` the bag appears at the first member /clock, holding what came
+    before it, and a recorder that never sees one leaves no bag."""
+    import rclpy
+    from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+    from rclpy.node import Node
+    from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+    from rosgraph_msgs.msg import Clock
+
+    from redres_tools.recorder import Recorder, gid_pid16
+
+    members = tmp_path / "members.json"
+    members.write_text(json.dumps({"nodes": {"inproc_member": os.getpid()}}))
+    topics = {t: T.TOPIC_TYPES[t] for t in (T.CLOCK, T.DIAGNOSTICS)}
+    qos = QoSProfile(history=HistoryPolicy.KEEP_ALL, reliability=ReliabilityPolicy.RELIABLE,
+                     durability=DurabilityPolicy.TRANSIENT_LOCAL)
+
+    def diag(i: int) -> DiagnosticArray:
+        d = DiagnosticArray()
+        d.header.stamp.nanosec = i
+        d.status = [DiagnosticStatus(name="inproc", message="ok", hardware_id="test")]
+        return d
+
+    with domain() as dom:
+        ctx = rclpy.Context()
+        rclpy.init(context=ctx, domain_id=dom)
+        try:
+            rec = Recorder(tmp_path / "bag", {T.META_SCENARIO: "inproc"}, context=ctx,
+                           topic_types=topics, members_file=members, start_on_clock=True)
+            idle = Recorder(tmp_path / "idle_bag", {T.META_SCENARIO: "idle"}, context=ctx,
+                            topic_types=topics, members_file=members, start_on_clock=True,
+                            node_name="idle_recorder")
+            member = Node("inproc_member", context=ctx)
+            other = Node("inproc_other", context=ctx)
+            pubs = {(n.get_name(), t): n.create_publisher(c, t, qos)
+                    for n in (member, other) for t, c in ((T.CLOCK, Clock),
+                                                          (T.DIAGNOSTICS, DiagnosticArray))}
+            gids = [bytes(i.endpoint_gid) for i in
+                    rec.node.get_publishers_info_by_topic(T.CLOCK)]
+            assert len(gids) == 2 and {gid_pid16(g) for g in gids} == {os.getpid() & 0xFFFF}
+            wait_until(lambda: all(p.get_subscription_count() >= 2 for p in pubs.values()),
+                       30, "matched")
+
+            def spin_until(cond, what):
+                def step():
+                    rec.spin_once(0.02)
+                    if idle.node is not None:
+                        idle.spin_once(0.0)
+                    return cond()
+                wait_until(step, 30, what, period=0)
+
+            pubs[("inproc_member", T.DIAGNOSTICS)].publish(diag(1))
+            pubs[("inproc_other", T.DIAGNOSTICS)].publish(diag(2))
+            spin_until(lambda: rec.received[T.DIAGNOSTICS] == 2
+                       and idle.received[T.DIAGNOSTICS] == 2, "diagnostics")
+            assert not (tmp_path / "bag").exists()          # no /clock yet: no bag
+            assert rec.foreign == {T.DIAGNOSTICS: 1} and rec.accepted()[T.DIAGNOSTICS] == 1
+            idle.close()                                    # never saw a /clock
+            other_clock = Clock()
+            other_clock.clock.nanosec = 3
+            pubs[("inproc_other", T.CLOCK)].publish(other_clock)   # foreign: no bag either
+            spin_until(lambda: rec.received[T.CLOCK] == 1, "foreign clock")
+            assert not (tmp_path / "bag").exists()
+            clock = Clock()
+            clock.clock.nanosec = 5
+            pubs[("inproc_member", T.CLOCK)].publish(clock)
+            spin_until(lambda: rec.counts.get(T.CLOCK) == 1, "member clock")
+            assert (tmp_path / "bag").exists() and rec.counts[T.DIAGNOSTICS] == 1
+            for n in (member, other):
+                n.destroy_node()
+            rec.close()
+        finally:
+            rclpy.shutdown(context=ctx)
+    assert rec.foreign == {T.DIAGNOSTICS: 1, T.CLOCK: 1}
+    data = bagio.read_bag(tmp_path / "bag")
+    assert data.counts[T.CLOCK] == 1 and data.counts[T.DIAGNOSTICS] == 1
+    assert data.custom_data[T.META_FOREIGN] == "2"
+    assert not (tmp_path / "idle_bag").exists()
+    assert idle.report()["bag"] is None
+    assert idle.report()["held_discarded"] == {T.DIAGNOSTICS: 1}
+    assert idle.report()["foreign"] == {T.DIAGNOSTICS: 1}

@@ -5,8 +5,12 @@ Subscribes to ``/joint_states`` and ``/redres/reference``, publishes ``/redres/t
 :class:`redres_core.law.Controller`; this node only converts messages.
 
 In lockstep mode the torque for the state at t_i uses the reference stamped exactly t_i
-(waiting for it if it comes after the state). In realtime mode it uses the newest
-reference not later than t_i (zero-order hold).
+(waiting for it if it comes after the state). In realtime mode it answers only the newest
+joint state with the newest reference (zero-order hold): both subscriptions keep only
+their last sample (:data:`redres_ros.common.LATEST_ONLY`), so a controller that fell
+behind (a stall, a loaded machine) answers the present state at once instead of working
+through a backlog of stale ones, which the plant would refuse or apply too late; a state
+that comes before any reference is answered when the first reference arrives.
 
 ``k``, the gains, ``damping``, ``pinv`` and ``regularization`` can be changed while a run
 goes on through the standard parameter services (``redres param set`` or
@@ -41,9 +45,9 @@ from redres_core.law import Controller, LawConfig, Reference
 from redres_core.model import robot_from_params
 from redres_core.params import NODE_CONTROLLER, check_lengths
 from redres_core.sim import RUNTIME_CONTROLLER_PARAMS, apply_controller_param
-from redres_ros.common import (COND_WARN, ERROR, OK, RELIABLE_ALL, WARN, DiagnosticsPublisher,
-                               Drops, Stats, Throttle, drop_values, guard_time_source,
-                               joint_state, run_node, valid_stamp_ns)
+from redres_ros.common import (COND_WARN, ERROR, LATEST_ONLY, OK, RELIABLE_ALL, WARN,
+                               DiagnosticsPublisher, Drops, Stats, Throttle, drop_values,
+                               guard_time_source, joint_state, run_node, valid_stamp_ns)
 from redres_ros.params import declare_schema_params, plain_value, validate_update
 from sensor_msgs.msg import JointState
 from trajectory_msgs.msg import JointTrajectory
@@ -57,7 +61,7 @@ STATE_DROPS = ("wrong_names", "wrong_length", "non_finite", "bad_stamp", "duplic
 REFERENCE_DROPS = ("reference_names", "reference_points", "reference_length",
                    "reference_non_finite", "reference_bad_stamp", "reference_duplicate",
                    "reference_backwards")
-LAW_DROPS = ("law_failed", "non_finite_torque", "no_reference")
+LAW_DROPS = ("law_failed", "non_finite_torque")
 
 
 class ControllerNode(Node):
@@ -100,10 +104,11 @@ class ControllerNode(Node):
         self.torque_pub = self.create_publisher(JointState, topics.TORQUE, RELIABLE_ALL)
         self.state_pub = self.create_publisher(JointState, topics.CONTROLLER_STATE,
                                                RELIABLE_ALL)
+        inputs = LATEST_ONLY if self.realtime else RELIABLE_ALL
         self.create_subscription(JointTrajectory, topics.REFERENCE, self._on_reference,
-                                 RELIABLE_ALL)
+                                 inputs)
         self.create_subscription(JointState, topics.JOINT_STATES, self._on_joint_state,
-                                 RELIABLE_ALL)
+                                 inputs)
         guard_time_source(self, self.drop)
         self.diagnostics = DiagnosticsPublisher(self, self.stats, self._report,
                                                 lambda: self.last_state_ns)
@@ -230,6 +235,10 @@ class ControllerNode(Node):
         if self.latest_ref is None or t_ns > self.latest_ref[0]:
             self.latest_ref = (t_ns, ref)
         if self.realtime:
+            if self.pending is not None:    # a state that came before any reference
+                t, q, v = self.pending
+                self.pending = None
+                self._control(t, q, v, self.latest_ref[1])
             return
         if len(self.refs) >= MAX_PENDING_REFS:
             self.refs.pop(max(self.refs))   # keep the ones needed first
@@ -272,7 +281,7 @@ class ControllerNode(Node):
         self.last_state_ns = t_ns
         if self.realtime:
             if self.latest_ref is None:
-                self.drop("no_reference", "no reference received yet", "joint state")
+                self.pending = (t_ns, q, v)     # answered with the first reference
                 return
             self._control(t_ns, q, v, self.latest_ref[1])
             return

@@ -5,7 +5,9 @@ The loop is exactly the lockstep ROS graph without the transport. At step i
 the law, the torque tau_i is applied (saturated at the effort limits) over
 :math:`[t_i, t_{i+1}]`. The last state, at t_end = duration + settle, gets its torque
 computed and recorded but not applied. A run stops early, ``diverged``, on a non-finite
-state or torque, or on a torque above ``tau_bound``.
+state or torque, or on a torque above ``tau_bound``; a KeyboardInterrupt (SIGINT) stops it
+``interrupted`` with the rows recorded so far. Its :class:`redres_core.verdict.RunFacts`
+(mode ``headless``) are what :func:`redres_core.verdict.judge` decides on.
 """
 
 from __future__ import annotations
@@ -26,6 +28,7 @@ from redres_core.model import FloatArray, Robot, robot_from_params
 from redres_core.params import ParamValue, check_lengths, coerce
 from redres_core.topics import dt_to_ns, ns_to_s
 from redres_core.traj import Trajectory, trajectory_from_params
+from redres_core.verdict import RunFacts, tolerances, verdict_fields
 
 #: controller parameters that may change while a run goes on.
 RUNTIME_CONTROLLER_PARAMS = ("k", "kp", "kd", "kd_null", "damping", "pinv", "regularization")
@@ -105,7 +108,9 @@ class SimRun:
         applied: torque applied over the step that ended at row i (joint_states effort);
         rd, rd_dot, rd_ddot, s, sdot: reference; r: f(q) [m]; rdd_cmd [m/s^2];
         cond, task_error, k, saturated: per-step law diagnostics;
-        changes: parameter changes applied, with the step time they took effect.
+        changes: parameter changes applied, with the step time they took effect;
+        facts: what the run records about itself (its verdict:
+        ``redres_core.verdict.judge(run.facts)``).
     """
 
     params: dict[str, ParamValue]
@@ -129,6 +134,7 @@ class SimRun:
     diverged: bool
     diverged_reason: str
     wall_s: float
+    facts: RunFacts
     changes: list[Change] = field(default_factory=list)
 
     @property
@@ -137,9 +143,12 @@ class SimRun:
         return self.t_ns * 1e-9
 
     def summary(self) -> dict[str, Any]:
-        """The metrics of :func:`redres_core.metrics.summarize` plus wall_s and rtf."""
+        """The metrics of :func:`redres_core.metrics.summarize`, the verdict
+        (:func:`redres_core.verdict.verdict_fields`), ``diverged_reason``, wall_s and rtf."""
         out = summarize(self.t, self.tau, self.task_error, self.v, self.cond,
                         diverged=self.diverged)
+        out.update(verdict_fields(self.facts))
+        out["diverged_reason"] = self.diverged_reason
         out["wall_s"] = self.wall_s
         out["rtf"] = out["t_end"] / self.wall_s if self.wall_s > 0 else math.inf
         return out
@@ -197,10 +206,64 @@ def run_headless(params: Mapping[str, ParamValue],
     rec_k: list[float] = []
     rec_out: list[LawOutput | None] = []
     rec_sat: list[bool] = []
-    diverged, reason = False, ""
+    diverged, reason, interrupted = False, "", False
     # |tau| below this needs neither saturation nor a divergence check: compare ||tau||^2
     quiet2 = min(plant.limit_min, tau_bound) ** 2
     start = time.perf_counter()
+    try:
+        _loop(rows, plant, controller, trajectory, pending, applied_changes, tau_bound,
+              quiet2, rec_t, rec_state, rec_ref, rec_k, rec_out, rec_sat)
+    except _Diverged as stop:
+        diverged, reason = True, str(stop)
+    except KeyboardInterrupt:
+        interrupted = True
+    wall = time.perf_counter() - start
+    # rows recorded in full (an interrupt may land between the appends of one row)
+    n = len(rec_sat)
+    del rec_t[n:], rec_state[n:], rec_ref[n:], rec_k[n:], rec_out[n:]
+    nv, nt = robot.nv, robot.ntask
+    nan_v, nan_t = np.full(nv, np.nan), np.full(nt, np.nan)
+    outs = [o if o is not None else LawOutput(nan_v, math.nan, nan_t, nan_t, math.nan,
+                                              math.nan) for o in rec_out]
+
+    def stack(values: list[Any], width: int) -> FloatArray:
+        return np.array(values, dtype=float).reshape(n, width)
+
+    task_error = np.array([o.task_error for o in outs], dtype=float)
+    facts = RunFacts(mode="headless", steps_planned=steps, steps_done=max(n - 1, 0),
+                     complete=not interrupted, diverged=diverged, diverged_reason=reason,
+                     interrupted=interrupted,
+                     max_task_error=float(task_error.max()) if n else math.nan,
+                     **tolerances(params))
+    return SimRun(params=dict(params), joint_names=list(robot.joint_names),
+                  t_ns=np.array(rec_t, dtype=np.int64),
+                  q=stack([x[0] for x in rec_state], nv), v=stack([x[1] for x in rec_state], nv),
+                  tau=stack([o.tau for o in outs], nv),
+                  applied=stack([x[2] for x in rec_state], nv),
+                  rd=stack([x.rd for x in rec_ref], nt), rd_dot=stack([x.rd_dot for x in rec_ref], nt),
+                  rd_ddot=stack([x.rd_ddot for x in rec_ref], nt),
+                  s=np.array([x.s for x in rec_ref], dtype=float),
+                  sdot=np.array([x.sdot for x in rec_ref], dtype=float),
+                  r=stack([o.r for o in outs], nt), rdd_cmd=stack([o.rdd_cmd for o in outs], nt),
+                  cond=np.array([o.cond for o in outs], dtype=float),
+                  task_error=task_error,
+                  k=np.array(rec_k, dtype=float), saturated=np.array(rec_sat, dtype=bool),
+                  diverged=diverged, diverged_reason=reason,
+                  wall_s=wall, facts=facts, changes=applied_changes)
+
+
+class _Diverged(Exception):
+    """The headless loop stopped on divergence (the message is the reason)."""
+
+
+def _loop(rows: int, plant: Plant, controller: Controller, trajectory: Trajectory,
+          pending: list[Change], applied_changes: list[Change], tau_bound: float,
+          quiet2: float, rec_t: list[int],
+          rec_state: list[tuple[FloatArray, FloatArray, FloatArray]],
+          rec_ref: list[Reference], rec_k: list[float], rec_out: list[LawOutput | None],
+          rec_sat: list[bool]) -> None:
+    """The steps of :func:`run_headless`, appending one row per step to the ``rec_*``
+    lists; raises :class:`_Diverged` after recording the diverging row."""
     for i in range(rows):
         now = plant.t_ns
         while pending and pending[0].t_ns <= now:
@@ -223,10 +286,9 @@ def run_headless(params: Mapping[str, ParamValue],
         try:
             out: LawOutput = controller.step(plant.q, plant.v, ref)
         except LawError as exc:
-            diverged, reason = True, f"law failed at t={ns_to_s(now):.4f} s: {exc}"
             rec_out.append(None)
             rec_sat.append(False)
-            break
+            raise _Diverged(f"law failed at t={ns_to_s(now):.4f} s: {exc}") from exc
         rec_out.append(out)
         tau = out.tau
         if tau @ tau <= quiet2:                # the common case: one dot product
@@ -234,38 +296,12 @@ def run_headless(params: Mapping[str, ParamValue],
         else:
             peak = float(np.abs(tau).max())
             if not math.isfinite(peak) or peak > tau_bound:
-                diverged = True
-                reason = (f"|tau| = {peak:.4g} N m > tau_bound {tau_bound:.4g} at "
-                          f"t = {ns_to_s(now):.4f} s" if math.isfinite(peak)
-                          else f"non-finite torque at t = {ns_to_s(now):.4f} s")
                 rec_sat.append(False)
-                break
+                raise _Diverged(f"|tau| = {peak:.4g} N m > tau_bound {tau_bound:.4g} at "
+                                f"t = {ns_to_s(now):.4f} s" if math.isfinite(peak)
+                                else f"non-finite torque at t = {ns_to_s(now):.4f} s")
         if i == rows - 1:
             rec_sat.append(plant.saturate(tau, peak)[1] if peak is not None else False)
             break
         # a non-finite state after this step makes the next controller.step raise LawError
         rec_sat.append(plant.step(tau, peak) if peak is not None else plant.step_free(tau))
-    wall = time.perf_counter() - start
-    nv, nt, n = robot.nv, robot.ntask, len(rec_t)
-    nan_v, nan_t = np.full(nv, np.nan), np.full(nt, np.nan)
-    outs = [o if o is not None else LawOutput(nan_v, math.nan, nan_t, nan_t, math.nan,
-                                              math.nan) for o in rec_out]
-
-    def stack(values: list[Any], width: int) -> FloatArray:
-        return np.array(values, dtype=float).reshape(n, width)
-
-    return SimRun(params=dict(params), joint_names=list(robot.joint_names),
-                  t_ns=np.array(rec_t, dtype=np.int64),
-                  q=stack([x[0] for x in rec_state], nv), v=stack([x[1] for x in rec_state], nv),
-                  tau=stack([o.tau for o in outs], nv),
-                  applied=stack([x[2] for x in rec_state], nv),
-                  rd=stack([x.rd for x in rec_ref], nt), rd_dot=stack([x.rd_dot for x in rec_ref], nt),
-                  rd_ddot=stack([x.rd_ddot for x in rec_ref], nt),
-                  s=np.array([x.s for x in rec_ref], dtype=float),
-                  sdot=np.array([x.sdot for x in rec_ref], dtype=float),
-                  r=stack([o.r for o in outs], nt), rdd_cmd=stack([o.rdd_cmd for o in outs], nt),
-                  cond=np.array([o.cond for o in outs], dtype=float),
-                  task_error=np.array([o.task_error for o in outs], dtype=float),
-                  k=np.array(rec_k, dtype=float), saturated=np.array(rec_sat, dtype=bool),
-                  diverged=diverged, diverged_reason=reason,
-                  wall_s=wall, changes=applied_changes)

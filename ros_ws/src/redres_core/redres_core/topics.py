@@ -54,6 +54,8 @@ META_PARAMS = "redres.params"
 META_SCENARIO = "redres.scenario"
 META_SOURCE = "redres.source"
 META_VERSION = "redres.version"
+#: messages from publishers outside the launch that the recorder dropped (str of an int).
+META_FOREIGN = "redres.foreign_messages"
 
 
 def dt_to_ns(dt: float) -> int:

@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import json
 import math
+from collections.abc import Mapping
 from dataclasses import asdict, dataclass, fields, replace
 from typing import Any
 
@@ -137,13 +138,19 @@ class Verdict:
     def ok(self) -> bool:
         return self.outcome == "ok"
 
+    @property
+    def headline(self) -> str:
+        """``ok``, or the outcome in capitals with its reason, for titles and summaries:
+        ``INTERRUPTED (stopped by a signal after 2224 of 5000 steps)``."""
+        return "ok" if self.ok else f"{self.outcome.upper()} ({self.reason})"
+
 
 def judge(f: RunFacts) -> Verdict:
     """The verdict of a run's facts (the table in the module docstring)."""
     if f.diverged:
         return Verdict("diverged", f.diverged_reason or "diverged", ExitCode.DIVERGED)
     if f.interrupted:
-        return Verdict("interrupted", f"interrupted after {f.steps_done} of "
+        return Verdict("interrupted", f"stopped by a signal after {f.steps_done} of "
                        f"{f.steps_planned} steps", ExitCode.INTERRUPTED)
     if not f.complete:
         return Verdict("incomplete", f"ended after {f.steps_done} of {f.steps_planned} "
@@ -152,14 +159,31 @@ def judge(f: RunFacts) -> Verdict:
         return Verdict("foreign_data", f"{f.foreign_messages} messages from outside the "
                        "launch reached its topics (dropped from the bag)", ExitCode.UNTRUE)
     if f.mode == "realtime" and f.held_share > f.held_share_max:
-        return Verdict("behind_realtime", f"could not keep real time: {f.held_share:.0%} of "
-                       f"steps held (at most {f.held_share_max:.1%}), "
+        return Verdict("behind_realtime", f"could not keep real time: "
+                       f"{_percent(f.held_share)} % of steps held (at most "
+                       f"{100 * f.held_share_max:.3g} %), "
                        f"{f.watchdog_engagements} watchdog engagements, {f.late_steps} late "
                        "steps", ExitCode.UNTRUE)
+    if not math.isfinite(f.max_task_error):
+        return Verdict("off_path", "max task error not known (not recorded or not finite); "
+                       "the run cannot be said to follow the path", ExitCode.UNTRUE)
     if not (f.max_task_error <= f.task_error_tol):
         return Verdict("off_path", f"left the path: max task error {f.max_task_error:.3g} m "
                        f"> task_error_tol {f.task_error_tol:.3g} m", ExitCode.UNTRUE)
     return Verdict("ok", "", ExitCode.OK)
+
+
+def tolerances(params: Mapping[str, Any]) -> dict[str, float]:
+    """``task_error_tol`` and ``held_share_max`` of a flat scenario dict (defaults if absent),
+    as :class:`RunFacts` keyword arguments."""
+    return {"task_error_tol": float(params.get("task_error_tol", TASK_ERROR_TOL)),
+            "held_share_max": float(params.get("held_share_max", HELD_SHARE_MAX))}
+
+
+def _percent(share: float) -> str:
+    """A share as a percentage for reading: ``39``, ``3.5``, ``0.2``."""
+    pct = 100.0 * share
+    return f"{pct:.0f}" if pct >= 9.5 else f"{pct:.1f}"
 
 
 def verdict_fields(f: RunFacts) -> dict[str, Any]:
@@ -167,7 +191,8 @@ def verdict_fields(f: RunFacts) -> dict[str, Any]:
     v = judge(f)
     return {"outcome": v.outcome, "outcome_reason": v.reason,
             "diverged": v.outcome == "diverged", "mode": f.mode,
-            "steps_planned": f.steps_planned, "late_steps": f.late_steps,
+            "steps_planned": f.steps_planned, "steps_done": f.steps_done,
+            "late_steps": f.late_steps,
             "held_steps": f.held_steps, "held_share": f.held_share,
             "watchdog_engagements": f.watchdog_engagements,
             "foreign_messages": f.foreign_messages, "task_error_tol": f.task_error_tol}

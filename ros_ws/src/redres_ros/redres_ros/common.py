@@ -43,7 +43,7 @@ from rclpy.node import Node
 from rclpy.task import Future
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from redres_core import topics
-from redres_core.errors import RedresError
+from redres_core.errors import ExitCode, RedresError
 from sensor_msgs.msg import JointState
 
 #: QoS of every redres step topic: reliable, KEEP_ALL, TRANSIENT_LOCAL. Transient-local
@@ -56,12 +56,26 @@ RELIABLE_ALL = QoSProfile(history=HistoryPolicy.KEEP_ALL, depth=1,
                           reliability=ReliabilityPolicy.RELIABLE,
                           durability=DurabilityPolicy.TRANSIENT_LOCAL)
 
+#: QoS of a realtime-mode *reader* that only ever wants the newest sample (the controller's
+#: joint states and references, the trajectory node's clock): reliable and transient-local
+#: like :data:`RELIABLE_ALL` (compatible with its writers), but KEEP_LAST 1, so that a
+#: reader that fell behind takes the newest sample instead of working through a backlog of
+#: stale ones (with KEEP_ALL a controller once 40 ms behind stayed 40 ms behind: its torques
+#: came 30-100 steps late and the arm diverged; docs/robustness.md, realtime mode).
+LATEST_ONLY = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
+                         reliability=ReliabilityPolicy.RELIABLE,
+                         durability=DurabilityPolicy.TRANSIENT_LOCAL)
+
 #: spin timeout [s]: the EventsExecutor never runs a callback when spun without one
 #: (docs/notes/ros-transport.md, pitfall 1)
 SPIN_TIMEOUT_S = 0.5
 
-#: exit codes of the node executables
-EXIT_OK, EXIT_CONFIG, EXIT_TIMEOUT, EXIT_FAILED = 0, 2, 3, 1
+#: exit codes of the node executables, from the one table (redres_core.errors.ExitCode):
+#: a node that did what was asked (also when stopped by SIGINT/SIGTERM: the run's facts say
+#: "interrupted") exits OK, bad parameters USAGE, a plant that waited ``step_timeout`` for a
+#: torque FAILURE
+EXIT_OK, EXIT_CONFIG, EXIT_TIMEOUT, EXIT_FAILED = (ExitCode.OK, ExitCode.USAGE,
+                                                  ExitCode.FAILURE, ExitCode.FAILURE)
 
 _NS = 1_000_000_000
 
@@ -326,11 +340,13 @@ def make_executor() -> rclpy.executors.Executor:
 
 #: wall time a stopping node waits, at most, for its readers to acknowledge its last
 #: messages [s] (with the launcher's Fast DDS profile, heartbeats every 0.1 s, acks come
-#: within ~0.1 s; with Fast DDS's default 3 s heartbeat the wait gives up)
-LINGER_S = 0.5
+#: within ~0.1 s, so the bound only matters on a loaded machine; with Fast DDS's default
+#: 3 s heartbeat the wait gives up and says so). The plant's last message is its final
+#: ``/diagnostics`` with the run's facts: the verdict of the run is read from it.
+LINGER_S = 2.0
 
 
-def linger(node: Node, timeout_s: float = LINGER_S) -> None:
+def linger(node: Node, timeout_s: float = LINGER_S) -> list[str]:
     """Wait (bounded) until every reader acknowledged what ``node`` published.
 
     A message published just before a process exits can be lost although the writer is
@@ -338,20 +354,25 @@ def linger(node: Node, timeout_s: float = LINGER_S) -> None:
     20 publish-then-exit trials here, so the launcher's count check failed now and then on
     the final /diagnostics. ``wait_for_all_acked`` returns at once for a writer without
     readers or without unacknowledged data.
+
+    Returns:
+        the topics whose readers had not acknowledged everything by the deadline (the
+        caller logs them: their last messages may be lost).
     """
     from rclpy.duration import Duration
 
     deadline = time.monotonic() + timeout_s
+    unacked: list[str] = []
     for pub in list(getattr(node, "publishers", [])):
-        left = deadline - time.monotonic()
-        if left <= 0.0:
-            return
+        left = max(0.0, deadline - time.monotonic())
         try:
-            pub.wait_for_all_acked(Duration(nanoseconds=int(left * 1e9)))
+            if not pub.wait_for_all_acked(Duration(nanoseconds=int(left * 1e9))):
+                unacked.append(pub.topic_name)
         except KeyboardInterrupt:   # a second signal: stop waiting
-            return
+            return unacked + ["(interrupted)"]
         except Exception:  # a destroyed or invalid publisher: nothing to wait for
             continue
+    return unacked
 
 
 def run_node(name: str, factory: Callable[[], Node],
@@ -412,7 +433,11 @@ def run_node(name: str, factory: Callable[[], Node],
     finally:
         try:
             if node is not None:
-                linger(node)
+                unacked = linger(node)
+                if unacked:
+                    print(f"[{name}] warning: readers did not acknowledge the last "
+                          f"messages on {', '.join(unacked)} within {LINGER_S:g} s; they "
+                          "may be lost", file=sys.stderr, flush=True)
                 stats = getattr(node, "stats", None)
                 if stats is not None:
                     stats.write()

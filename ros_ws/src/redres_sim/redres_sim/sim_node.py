@@ -6,16 +6,30 @@ ended) and subscribes to ``/redres/torque``. The physics is :class:`redres_core.
 lockstep (default)
     step i: publish ``/clock`` = t_i and the state at t_i, wait for the torque stamped
     t_i, integrate one step. Deterministic whatever the load; a torque that does not come
-    within ``step_timeout`` (wall time) ends the node with exit code 3. When the run is
-    complete (t_end = duration + settle, or divergence) the node writes its statistics and
-    exits with code 0.
+    within ``step_timeout`` (wall time) ends the node with exit code 1
+    (``ExitCode.FAILURE``). When the run is complete (t_end = duration + settle, or
+    divergence) the node writes its statistics and exits with code 0 (the run's verdict is
+    in its facts, not in the node's exit code).
 realtime
-    a wall-clock timer steps the plant every dt with the last torque received
-    (zero-order hold); a torque older than ``watchdog`` is stale: the plant applies zero
-    torque plus joint damping until commands return. The watchdog's state (``ok`` /
-    ``engaged``), its engagements and the steps it held are reported on ``/diagnostics``
-    at once when it changes (so in the bag), and the plant resumes with the first fresh
-    torque.
+    the plant publishes the state at t = 0 and waits (at most ``step_timeout``) for its
+    torque: that torque starts the run's wall clock w0. Step i is due at w0 + t_i; a
+    wall-clock timer (period dt) integrates every step that is due with the newest torque
+    received (zero-order hold), catching up when the process was late (at most
+    :data:`CATCHUP_STEPS` steps per timer call, so that torques and diagnostics are handled
+    in between): simulated time follows the wall clock instead of drifting behind it. A
+    step that starts more than one dt after its due time is *late* (counted). A torque
+    answers a state: when the newest one answers a state more than ``watchdog`` of
+    simulated time older than the step, the watchdog holds the step (zero torque plus
+    joint damping) until a fresh torque comes. Its state (``ok`` / ``engaged``), its
+    engagements and the steps it held are reported on ``/diagnostics`` at once when it
+    changes (so in the bag).
+
+Every status on ``/diagnostics`` carries the run's facts (:class:`redres_core.verdict.RunFacts`
+as JSON under :data:`redres_core.verdict.FACTS_KEY`: mode, steps planned and done,
+complete, diverged, interrupted, late and held steps, watchdog engagements, the verdict's
+tolerances); the final one is published when the run ends (complete, diverged, timed out
+or stopped by a signal) before the node exits, and acknowledged by its readers
+(:func:`redres_ros.common.linger`), so the bag holds it.
 
 Torques are validated (names, nv finite efforts, a valid stamp; lockstep: exactly the
 step waited for): anything else is dropped, counted per reason, warned about (throttled)
@@ -40,9 +54,10 @@ from redres_core import topics
 from redres_core.model import robot_from_params
 from redres_core.params import NODE_CONTROLLER, NODE_SIM, check_lengths
 from redres_core.sim import Plant, n_steps
+from redres_core.verdict import FACTS_KEY, RunFacts
 from redres_ros.common import (ERROR, EXIT_OK, EXIT_TIMEOUT, OK, RELIABLE_ALL, WARN,
-                               DiagnosticsPublisher, Drops, Stats, drop_values, joint_state,
-                               run_node, to_stamp, valid_stamp_ns)
+                               DiagnosticsPublisher, Drops, Stats, Throttle, drop_values,
+                               joint_state, run_node, to_stamp, valid_stamp_ns)
 from redres_ros.params import declare_schema_params, validate_update
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
@@ -50,6 +65,10 @@ from std_srvs.srv import Trigger
 
 #: joint damping of the safe behaviour (realtime watchdog) [N m s/rad]
 SAFE_DAMPING = 20.0
+
+#: realtime: at most this many due steps are integrated per timer call; the rest follow
+#: at the next call, after the torques and diagnostics that came meanwhile
+CATCHUP_STEPS = 10
 
 #: drop reasons of /redres/torque
 TORQUE_DROPS = ("wrong_names", "wrong_length", "non_finite", "bad_stamp", "stale")
@@ -74,6 +93,8 @@ class SimNode(Node):
         self.step_timeout = float(p["step_timeout"])  # type: ignore[arg-type]
         self.realtime = p["mode"] == "realtime"
         self.watchdog_s = float(p["watchdog"])  # type: ignore[arg-type]
+        self.task_error_tol = float(p["task_error_tol"])  # type: ignore[arg-type]
+        self.held_share_max = float(p["held_share_max"])  # type: ignore[arg-type]
         limits = np.array(robot.model.velocityLimit, dtype=float)
         self.velocity_limits = np.where(limits > 0.0, limits, np.inf)   # 0: no limit given
         self.add_on_set_parameters_callback(lambda ps: validate_update(ps, node=self))
@@ -89,22 +110,26 @@ class SimNode(Node):
         self.diverged = False
         self.signalled = False
         self.reason = ""
+        self.diverged_reason = ""
         self.last_progress = time.monotonic()
         self.drop = Drops(self, self.stats, TORQUE_DROPS)
         self.latest_tau = np.zeros(self.nv)
         self.latest_tau_wall = -math.inf
         self.latest_tau_ns = -1
+        # realtime schedule: wall time [s, monotonic] at which step 0 was due (the first
+        # torque's arrival), None until then
+        self.wall0: float | None = None
+        self.late_steps = 0
+        self.rt_log = Throttle(1.0)
         # physical limits and watchdog, for diagnostics (totals and since the last report)
         self.saturated_steps = 0
         self.velocity_exceedances = 0
-        self.watchdog_engaged = self.realtime      # realtime: engaged until a torque comes
+        self.watchdog_engaged = False
         self.watchdog_engagements = 0
-        self.watchdog_ticks = 0
+        self.watchdog_ticks = 0                    # steps held by the watchdog
         self.watchdog_since: float | None = None
-        self._window = {"saturated": 0, "velocity": 0, "max_speed_ratio": 0.0,
-                        "watchdog_ticks": 0}
-        self.stats.extra["run"] = self._run_info()
-        self.stats.extra["watchdog"] = self._watchdog_info()
+        self._window = self._new_window()
+        self._update_stats()
         self.diagnostics = DiagnosticsPublisher(self, self.stats, self._report,
                                                 lambda: self.plant.t_ns)
         if p["autostart"]:
@@ -120,6 +145,27 @@ class SimNode(Node):
         return {"steps": self.plant.step_index, "t_end_ns": self.plant.t_ns,
                 "diverged": self.diverged, "reason": self.reason,
                 "complete": self.finished}
+
+    def facts(self) -> RunFacts:
+        """The run's facts so far (``complete`` is False until the run ended)."""
+        return RunFacts(mode="realtime" if self.realtime else "lockstep",
+                        steps_planned=self.last_step, steps_done=self.plant.step_index,
+                        complete=self.finished, diverged=self.diverged,
+                        diverged_reason=self.diverged_reason, interrupted=self.signalled,
+                        late_steps=self.late_steps, held_steps=self.watchdog_ticks,
+                        watchdog_engagements=self.watchdog_engagements,
+                        task_error_tol=self.task_error_tol,
+                        held_share_max=self.held_share_max)
+
+    def _update_stats(self) -> None:
+        self.stats.extra["run"] = self._run_info()
+        self.stats.extra["watchdog"] = self._watchdog_info()
+        self.stats.extra[FACTS_KEY] = self.facts().to_json()
+
+    @staticmethod
+    def _new_window() -> dict[str, float]:
+        return {"saturated": 0, "velocity": 0, "max_speed_ratio": 0.0, "watchdog_ticks": 0,
+                "late": 0, "max_lateness": 0.0}
 
     def _try_autostart(self) -> None:
         if self.running or self.finished:
@@ -145,7 +191,8 @@ class SimNode(Node):
     def _start(self) -> None:
         self.running = True
         self.last_progress = time.monotonic()
-        self.get_logger().info("run started")
+        self.get_logger().info("run started" + (
+            "; the first torque starts the wall clock" if self.realtime else ""))
         if self.realtime:
             self.create_timer(self.plant.dt, self._realtime_tick)
         self._publish_state()
@@ -155,14 +202,16 @@ class SimNode(Node):
                 "ticks": self.watchdog_ticks}
 
     def _finish(self, reason: str, *, diverged: bool = False) -> None:
+        """The run ended (complete or diverged): the final status with the facts."""
         if self.finished:
             return
         self.running = False
         self.finished = True
         self.diverged = diverged
         self.reason = reason
-        self.stats.extra["run"] = self._run_info()
-        self.stats.extra["watchdog"] = self._watchdog_info()
+        if diverged:
+            self.diverged_reason = reason.removeprefix("diverged: ")   # as redres sim says
+        self._update_stats()
         self.stats.exit_reason = reason
         self.diagnostics.publish()          # the final state, before the stats are written
         self.stats.write()
@@ -172,7 +221,9 @@ class SimNode(Node):
         self.done.set_result(EXIT_OK)
 
     def _check_timeout(self) -> None:
-        if not self.running or self.realtime or self.done.done():
+        """Lockstep: a step's torque; realtime: the first torque, within step_timeout."""
+        if not self.running or self.done.done() or \
+                (self.realtime and self.wall0 is not None):
             return
         waited = time.monotonic() - self.last_progress
         if waited > self.step_timeout:
@@ -183,7 +234,7 @@ class SimNode(Node):
             self.running = False
             self.reason = msg
             self.stats.exit_reason = msg
-            self.stats.extra["run"] = self._run_info()
+            self._update_stats()
             self.done.set_result(EXIT_TIMEOUT)
             self.diagnostics.publish()          # ERROR with the reason (state "stopped")
 
@@ -237,7 +288,7 @@ class SimNode(Node):
             # fresh: newer than the last one, for a state already published, and at most
             # ``watchdog`` of simulated time old (a backlog after a stall is not applied)
             age_ns = self.plant.t_ns - t_ns
-            if t_ns <= self.latest_tau_ns or age_ns < 0 or \
+            if not self.running or t_ns <= self.latest_tau_ns or age_ns < 0 or \
                     age_ns > self.watchdog_s * 1e9:
                 self.drop("stale", f"stamp {t_ns} ns: newest {self.latest_tau_ns} ns, "
                           f"plant at {self.plant.t_ns} ns", "torque")
@@ -245,6 +296,10 @@ class SimNode(Node):
             self.latest_tau = tau
             self.latest_tau_ns = t_ns
             self.latest_tau_wall = time.monotonic()
+            if self.wall0 is None:          # the first torque: the run's clock starts
+                self.wall0 = self.latest_tau_wall
+                self.last_progress = self.wall0
+                self._realtime_tick()
             return
         if not self.running or t_ns != self.plant.t_ns:
             self.drop("stale", f"stamp {t_ns} ns while waiting for {self.plant.t_ns} ns",
@@ -302,65 +357,95 @@ class SimNode(Node):
                 return
 
     def _realtime_tick(self) -> None:
-        if not self.running:
+        """Integrate the steps that are due (at most :data:`CATCHUP_STEPS`)."""
+        if not self.running or self.wall0 is None:
             return
+        dt = self.plant.dt
+        due = min(self.last_step, int((time.monotonic() - self.wall0) / dt) + 1)
+        for _ in range(CATCHUP_STEPS):
+            if self.plant.step_index >= due or not self._realtime_step():
+                break
+        if self.running and self.plant.step_index >= self.last_step:
+            self._finish("complete")
+
+    def _realtime_step(self) -> bool:
+        """Step i, due at wall0 + t_i, with the newest torque or the watchdog's; False if
+        the run ended (diverged)."""
         now = time.monotonic()
-        if now - self.latest_tau_wall > self.watchdog_s:
+        assert self.wall0 is not None
+        lateness = now - (self.wall0 + self.plant.step_index * self.plant.dt)
+        if lateness > self.plant.dt:
+            self.late_steps += 1
+            self._window["late"] += 1
+        if lateness > self._window["max_lateness"]:
+            self._window["max_lateness"] = lateness
+        t_s = topics.ns_to_s(self.plant.t_ns)
+        if self.plant.t_ns - self.latest_tau_ns > self.watchdog_s * 1e9:
             tau = -SAFE_DAMPING * self.plant.v
+            peak = None
             self.watchdog_ticks += 1
             self._window["watchdog_ticks"] += 1
             if not self.watchdog_engaged:
                 self.watchdog_engaged = True
                 self.watchdog_engagements += 1
                 self.watchdog_since = now
-                self.get_logger().warning(
-                    f"watchdog: no torque for {self.watchdog_s:g} s at t = "
-                    f"{topics.ns_to_s(self.plant.t_ns):.4f} s: safe behaviour (zero torque "
-                    f"plus joint damping {SAFE_DAMPING:g} N m s/rad)")
+                if self.rt_log.ready("engaged"):
+                    self.get_logger().warning(
+                        f"watchdog: newest torque answers t = "
+                        f"{topics.ns_to_s(self.latest_tau_ns):.4f} s, older than "
+                        f"{self.watchdog_s:g} s at t = {t_s:.4f} s: safe behaviour (zero "
+                        f"torque plus joint damping {SAFE_DAMPING:g} N m s/rad); "
+                        f"{self.watchdog_engagements} engagement(s) so far")
                 self.diagnostics.publish_now()
         else:
             tau = self.latest_tau
+            peak = float(np.abs(tau).max())
             if self.watchdog_engaged:
                 self.watchdog_engaged = False
-                held = "" if self.watchdog_since is None else \
-                    f" after {now - self.watchdog_since:.3f} s"
-                self.get_logger().info(f"watchdog released{held}: fresh torques at t = "
-                                       f"{topics.ns_to_s(self.plant.t_ns):.4f} s")
+                if self.rt_log.ready("released"):
+                    held = "" if self.watchdog_since is None else \
+                        f" after {now - self.watchdog_since:.3f} s"
+                    self.get_logger().info(f"watchdog released{held}: fresh torques at "
+                                           f"t = {t_s:.4f} s")
                 self.diagnostics.publish_now()
-        self.stats.extra["watchdog"] = self._watchdog_info()
-        if self.plant.step_index >= self.last_step:
-            self._finish("complete")
-            return
-        self._step(tau)
+            if peak > self.tau_bound:
+                self._finish(f"diverged: |tau| = {peak:.4g} N m > tau_bound "
+                             f"{self.tau_bound:.4g} at t = {t_s:.4f} s", diverged=True)
+                return False
+        self._step(tau, peak)
         if not (np.isfinite(self.plant.q).all() and np.isfinite(self.plant.v).all()):
             self._finish(f"diverged: non-finite state at t = "
                          f"{topics.ns_to_s(self.plant.t_ns):.4f} s", diverged=True)
-            return
+            return False
         self._publish_state()
+        return True
 
     # --- diagnostics ----------------------------------------------------------------------
     def on_shutdown(self) -> None:
-        """Stopped by a signal: the final report on /diagnostics."""
-        if not self.finished:
+        """Stopped by a signal: the final report on /diagnostics (facts: interrupted,
+        unless the run had ended already)."""
+        if not self.finished and not self.done.done():
             self.signalled = True
             self.running = False
             self.reason = "stopped by a signal before the end of the run"
-        self.stats.extra["run"] = self._run_info()
-        self.stats.extra["watchdog"] = self._watchdog_info()
+        self._update_stats()
         self.diagnostics.publish()
 
     def _report(self) -> tuple[bytes, str, dict[str, object]]:
+        self._update_stats()
         w = self._window
-        self._window = {"saturated": 0, "velocity": 0, "max_speed_ratio": 0.0,
-                        "watchdog_ticks": 0}
+        self._window = self._new_window()
         new_drops = self.drop.since_report()
         if not self.realtime:
             watchdog = "n/a (lockstep)"
-        elif not self.running:
-            watchdog = "idle"                # before the start, after the end
+        elif not self.running or self.wall0 is None:
+            watchdog = "idle"                # before the first torque, after the end
         else:
             watchdog = "engaged" if self.watchdog_engaged else "ok"
-        state = ("finished" if self.finished else "running" if self.running
+        state = ("finished" if self.finished
+                 else "waiting for the first torque" if self.running and self.realtime
+                 and self.wall0 is None
+                 else "running" if self.running
                  else "stopped" if self.done.done() or self.signalled
                  else "waiting for start")
         values: dict[str, object] = {
@@ -370,13 +455,17 @@ class SimNode(Node):
             "watchdog": watchdog, "watchdog_engagements": self.watchdog_engagements,
             "watchdog_ticks": self.watchdog_ticks,
             "watchdog_ticks_since_report": int(w["watchdog_ticks"]),
+            "late_steps": self.late_steps,
+            "late_steps_since_report": int(w["late"]),
+            "max_lateness_s_since_report": float(w["max_lateness"]),
             "saturated_steps": self.saturated_steps,
             "saturated_steps_since_report": int(w["saturated"]),
             "velocity_limit_exceedances": self.velocity_exceedances,
             "velocity_limit_exceedances_since_report": int(w["velocity"]),
             "max_speed_ratio_since_report": float(w["max_speed_ratio"]),
             "velocity_limits": " ".join(f"{x:g}" for x in self.velocity_limits),
-            **drop_values(self.drop)}
+            **drop_values(self.drop),
+            FACTS_KEY: self.facts().to_json()}
         level, problems = OK, []
         if self.diverged:
             level = ERROR
@@ -389,12 +478,18 @@ class SimNode(Node):
             problems.append(self.reason)
         if self.realtime and self.running and self.watchdog_engaged:
             level = max(level, WARN)
-            problems.append(f"watchdog engaged: no torque for more than {self.watchdog_s:g} s"
-                            f", applying zero torque plus joint damping")
+            problems.append(f"watchdog engaged: the newest torque answers a state more "
+                            f"than {self.watchdog_s:g} s old, applying zero torque plus "
+                            f"joint damping")
         elif w["watchdog_ticks"]:
             level = max(level, WARN)
             problems.append(f"watchdog held {int(w['watchdog_ticks'])} step(s) since the "
                             f"last report ({self.watchdog_engagements} engagement(s) so far)")
+        if w["late"]:
+            level = max(level, WARN)
+            problems.append(f"behind real time: {int(w['late'])} step(s) started more than "
+                            f"one dt after their due time since the last report (up to "
+                            f"{1e3 * w['max_lateness']:.1f} ms)")
         if w["velocity"]:
             level = max(level, WARN)
             problems.append(f"joint speed above the URDF velocity limit in "

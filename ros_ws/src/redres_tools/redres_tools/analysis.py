@@ -19,7 +19,9 @@ the whole-run numbers of a headless bag equal the simulator's, plus the self-mot
 
 :func:`segments` splits a run where a runtime parameter changes value (the controller's
 ``k`` column, and any parameter of the change list); :func:`analyze` gives the run and
-per-segment metrics.
+per-segment metrics. The run's verdict (``outcome``, why, mode, late/held steps ...) is
+the one of :mod:`redres_tools.bagverdict` (a bag) or the run's own facts (in-process):
+:attr:`RunSeries.verdict`.
 
 Units: t [s], q [rad], v [rad/s], tau/applied [N m], rd/r [m], task_error [m], cond [-].
 """
@@ -38,9 +40,11 @@ from redres_core.errors import RedresError
 from redres_core.metrics import METRIC_KEYS, summarize
 from redres_core.model import Robot, robot_from_params
 from redres_core.params import ParamValue, parse_params_text, resolve
-from redres_core.sim import RUNTIME_CONTROLLER_PARAMS, SimRun, n_steps
+from redres_core.sim import RUNTIME_CONTROLLER_PARAMS, SimRun
+from redres_core.verdict import RunFacts, Verdict, judge, verdict_fields
 
 from redres_tools.bagio import BagData, BagFormatError
+from redres_tools.bagverdict import facts_of_bag
 
 __all__ = [
     "EXTRA_METRIC_KEYS",
@@ -53,6 +57,7 @@ __all__ = [
     "segments",
     "series_from_bag",
     "series_from_run",
+    "verdict_of",
 ]
 
 #: metrics added to :data:`redres_core.metrics.METRIC_KEYS` by :func:`metrics`.
@@ -84,7 +89,9 @@ class RunSeries:
         cond: condition number of J M^(k-2) J^T [-], (N,).
         k: weighting exponent in force at each row [-], (N,).
         changes: runtime parameter changes ``(t [s], node, name, value)`` during the run.
-        diverged: whether the run stopped on divergence.
+        diverged: whether the run stopped on divergence (its verdict is ``diverged``).
+        facts: what the run recorded about itself (:mod:`redres_core.verdict`); the
+            verdict is :attr:`verdict`.
         t_ns: step times [ns]; joint_names; path: the bag (None for an in-process run);
         source: ``sim``/``launch``/``run``; diverged_reason; warnings: oddities met
         while reading; columns: other per-row controller_state values
@@ -113,10 +120,24 @@ class RunSeries:
     diverged_reason: str = ""
     warnings: list[str] = field(default_factory=list)
     columns: dict[str, np.ndarray] = field(default_factory=dict)
+    facts: RunFacts | None = None
     _robot: Robot | None = field(default=None, repr=False, compare=False)
 
     def __len__(self) -> int:
         return int(self.t.shape[0])
+
+    @property
+    def known_facts(self) -> RunFacts:
+        """:attr:`facts`, or (none known) those of a run that did not report its end."""
+        if self.facts is not None:
+            return self.facts
+        return RunFacts(mode="unknown", steps_planned=0, steps_done=max(len(self) - 1, 0),
+                        complete=False)
+
+    @property
+    def verdict(self) -> Verdict:
+        """The run's verdict (``judge(facts)``); ``incomplete`` when no facts are known."""
+        return judge(self.known_facts)
 
     @property
     def n_joints(self) -> int:
@@ -254,30 +275,6 @@ def _column_value(name: str, x: float) -> Any:
     return float(x)
 
 
-def _infer_diverged(t_ns: np.ndarray, tau: np.ndarray, params: Mapping[str, ParamValue]
-                    ) -> tuple[bool, str]:
-    """Diverged if a torque is non-finite or above tau_bound, or the run is short."""
-    if tau.size and not np.isfinite(tau).all():
-        bad = int(np.flatnonzero(~np.isfinite(tau).all(axis=1))[0])
-        return True, f"non-finite torque at t = {t_ns[bad] * 1e-9:.4f} s"
-    bound = float(params.get("tau_bound", math.inf))  # type: ignore[arg-type]
-    if tau.size:
-        peak = np.abs(tau).max(axis=1)
-        over = np.flatnonzero(peak > bound)
-        if over.size:
-            i = int(over[0])
-            return True, (f"|tau| = {peak[i]:.4g} N m > tau_bound {bound:.4g} at "
-                          f"t = {t_ns[i] * 1e-9:.4f} s")
-    try:
-        want = n_steps(params)
-    except (KeyError, TypeError, ValueError, ZeroDivisionError):
-        return False, ""
-    steps = max(int(t_ns.size) - 1, 0)
-    if steps < want:
-        return True, f"{steps} of {want} steps recorded"
-    return False, ""
-
-
 def series_from_bag(data: BagData, label: str | None = None) -> RunSeries:
     """The :class:`RunSeries` of a read bag (``redres sim`` or ``redres launch``).
 
@@ -302,8 +299,9 @@ def series_from_bag(data: BagData, label: str | None = None) -> RunSeries:
         if not has_params:
             parts.append(f"no '{T.META_PARAMS}' in custom_data")
         extra = ""
-        if missing and len(data.topics):
-            extra = f" (has {', '.join(sorted(data.topics))})"
+        present = sorted(t for t in data.topics if data.counts.get(t, 0) > 0)
+        if missing and present:
+            extra = f" (has messages on {', '.join(present)})"
         raise BagFormatError(bag, "not a redres run: " + "; ".join(parts) + extra)
     try:
         params = params_from_yaml(data.custom_data[T.META_PARAMS],
@@ -395,7 +393,9 @@ def series_from_bag(data: BagData, label: str | None = None) -> RunSeries:
             columns[name] = col
 
     changes = _changes(t_ns, events, params, kcol, columns)
-    diverged, reason = _infer_diverged(t_ns, tau, params)
+    facts = facts_of_bag(data)
+    diverged = judge(facts).outcome == "diverged"
+    reason = facts.diverged_reason if diverged else ""
     return RunSeries(
         label=label or bag.name, params=params,
         scenario=data.custom_data.get(T.META_SCENARIO, "") or bag.name,
@@ -403,7 +403,7 @@ def series_from_bag(data: BagData, label: str | None = None) -> RunSeries:
         task_error=task_error, cond=cond, k=kcol, changes=changes, diverged=diverged,
         t_ns=t_ns, joint_names=list(tq.names), path=bag,
         source=data.custom_data.get(T.META_SOURCE, ""), diverged_reason=reason,
-        warnings=warnings, columns=columns, _robot=robot)
+        warnings=warnings, columns=columns, facts=facts, _robot=robot)
 
 
 def _step_values(t_ns: np.ndarray, initial: float,
@@ -477,7 +477,7 @@ def series_from_run(run: SimRun, label: str | None = None, *,
         rd=run.rd, r=run.r, task_error=run.task_error, cond=run.cond, k=run.k,
         changes=changes, diverged=run.diverged, t_ns=run.t_ns,
         joint_names=list(run.joint_names), path=None, source="run",
-        diverged_reason=run.diverged_reason, columns=columns)
+        diverged_reason=run.diverged_reason, columns=columns, facts=run.facts)
 
 
 # --------------------------------------------------------------------------------------
@@ -585,12 +585,15 @@ def analyze(series: RunSeries) -> dict[str, Any]:
 
     Returns:
         ``{"label", "scenario", "path", "source", "params": {...}, "diverged_reason",
+        the verdict (:func:`redres_core.verdict.verdict_fields`: "outcome",
+        "outcome_reason", "mode", "late_steps", "held_steps", ...),
         "changes": [{t, node, name, value}], "run": metrics,
         "segments": [{index, rows: [a, b], t_start, t_end, params, changed, metrics}]}``.
     """
     segs = segments(series)
     p = series.params
     return {
+        **verdict_of(series),
         "label": series.label,
         "scenario": series.scenario,
         "path": str(series.path) if series.path is not None else None,
@@ -607,6 +610,11 @@ def analyze(series: RunSeries) -> dict[str, Any]:
                       "t_end": s.t_end, "params": s.params, "changed": s.changed,
                       "metrics": metrics(series, s.rows)} for s in segs],
     }
+
+
+def verdict_of(series: RunSeries) -> dict[str, Any]:
+    """:func:`redres_core.verdict.verdict_fields` of the run (``incomplete`` without facts)."""
+    return verdict_fields(series.known_facts)
 
 
 def runtime_param_names() -> tuple[str, ...]:

@@ -549,6 +549,21 @@ class BagWriter:
         self._pending = 0
         self._last_flush = time.monotonic()
 
+    def update_custom_data(self, updates: Mapping[str, str]) -> None:
+        """Add or change ``custom_data`` entries (e.g. a count known only at the end): in
+        ``metadata.yaml`` now and in a new MCAP metadata record ``redres`` with the whole
+        ``custom_data`` (readers and :func:`repair_bag` take the last such record)."""
+        checked = _check_custom_data(updates)
+        with self._lock:
+            self._check_open()
+            self.custom_data.update(checked)
+            self._flush_locked()  # the chunk in progress first: records stay in order
+            try:
+                self._writer.add_metadata(MCAP_METADATA_NAME, dict(self.custom_data))
+                self._write_metadata_yaml()
+            except (OSError, McapError) as err:
+                raise BagWriteError(f"{self.path}: cannot update custom_data: {err}") from err
+
     # -- state --------------------------------------------------------------------------
 
     @property

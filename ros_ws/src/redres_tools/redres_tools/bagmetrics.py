@@ -4,6 +4,7 @@ The rows are the steps that have a torque (``/redres/torque``); the joint veloci
 (``/joint_states``) and the condition number (``/redres/controller_state`` ``cond``) are
 taken at the same stamps, the task error is the controller's ``task_error`` at those
 stamps. So a headless bag and a launch bag of the same scenario give the same numbers.
+The verdict (``outcome`` ...) is the one of :mod:`redres_tools.bagverdict`.
 """
 
 from __future__ import annotations
@@ -11,12 +12,12 @@ from __future__ import annotations
 from typing import Any
 
 import numpy as np
-import yaml
 from redres_core.metrics import summarize
-from redres_core.params import yaml_load
-from redres_core.topics import CONTROLLER_STATE, JOINT_STATES, META_PARAMS, TORQUE
+from redres_core.topics import CONTROLLER_STATE, JOINT_STATES, TORQUE
+from redres_core.verdict import verdict_fields
 
 from redres_tools.bagio import BagData, BagFormatError
+from redres_tools.bagverdict import planned_steps, verdict_of_bag
 
 
 def _rows_at(t_ns: np.ndarray, series_t_ns: np.ndarray, values: np.ndarray) -> np.ndarray:
@@ -35,28 +36,19 @@ def _rows_at(t_ns: np.ndarray, series_t_ns: np.ndarray, values: np.ndarray) -> n
 
 def expected_steps(data: BagData) -> int | None:
     """Plant steps the bag's scenario asks for ((duration + settle) / dt), if it says."""
-    text = data.custom_data.get(META_PARAMS)
-    if not text:
-        return None
-    try:
-        doc = yaml_load(text)
-        shared = doc["/**"]["ros__parameters"]
-        total = float(shared["duration"]) + float(shared["settle"])
-        return round(total / float(shared["dt"]))
-    except (yaml.YAMLError, KeyError, TypeError, ValueError, ZeroDivisionError):
-        return None
+    return planned_steps(data)
 
 
-def summarize_bag(data: BagData, *, diverged: bool | None = None) -> dict[str, Any]:
-    """The metrics of :func:`redres_core.metrics.summarize` of a read bag.
+def summarize_bag(data: BagData) -> dict[str, Any]:
+    """The metrics of :func:`redres_core.metrics.summarize` of a read bag, its verdict
+    (:func:`redres_core.verdict.verdict_fields` of
+    :func:`redres_tools.bagverdict.verdict_of_bag`) and ``diverged_reason``.
 
     Args:
         data: :func:`redres_tools.bagio.read_bag` of the bag.
-        diverged: whether the run diverged, if known (the plant's statistics); else
-            inferred: a non-finite torque, or fewer steps than the scenario asks for.
 
     Raises:
-        BagFormatError: no torque or no joint states in the bag.
+        BagFormatError: no torque or no joint states in the bag, or unreadable facts.
     """
     data.require([TORQUE, JOINT_STATES])
     tq = data.torque
@@ -72,13 +64,13 @@ def summarize_bag(data: BagData, *, diverged: bool | None = None) -> dict[str, A
     else:
         task_error = np.full(t_ns.size, np.nan)
         cond = np.full(t_ns.size, np.nan)
-    if diverged is None:
-        want = expected_steps(data)
-        steps = max(int(t_ns.size) - 1, 0)
-        diverged = (not bool(np.isfinite(tau).all())) or (want is not None and steps < want)
-    out = summarize(t_ns * 1e-9, tau, task_error, v, cond, diverged=bool(diverged))
+    facts, verdict = verdict_of_bag(data)
+    out = summarize(t_ns * 1e-9, tau, task_error, v, cond,
+                    diverged=verdict.outcome == "diverged")
     if not t_ns.size:
         out["t_end"] = 0.0
+    out.update(verdict_fields(facts))
+    out["diverged_reason"] = facts.diverged_reason if facts.diverged else ""
     return out
 
 

@@ -1,25 +1,29 @@
 """The ``redres`` command line: a thin shell that parses arguments and returns exit codes.
 
-Exit codes: 0 success, 1 the run or tool failed (divergence is *not* a failure), 2 bad
-input (scenario, parameter, bag, usage). Errors print one line ``redres <cmd>: error: ...``
+Exit codes: :class:`redres_core.errors.ExitCode` (0 success, 1 the tool failed, 2 bad
+input, 3 the run diverged, 4 its result does not hold, 130 interrupted). Errors print one line ``redres <cmd>: error: ...``
 on stderr, never a traceback.
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import math
+import os
 import sys
 from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
-from redres_core.errors import RedresError
+from redres_core.errors import ExitCode, RedresError
 
 from redres_tools.errors import RedresToolsError
 
-EXIT_OK, EXIT_FAIL, EXIT_USAGE = 0, 1, 2
+#: Transitional aliases of :class:`redres_core.errors.ExitCode` for a module that still
+#: imports them (cmd_analyze); new code uses ExitCode. Remove once it does too.
+EXIT_OK, EXIT_FAIL, EXIT_USAGE = ExitCode.OK, ExitCode.FAILURE, ExitCode.USAGE
 
 
 class UsageError(RedresToolsError):
@@ -33,22 +37,47 @@ def _json_value(value: Any) -> Any:
 
 
 def format_summary(summary: dict[str, Any]) -> str:
-    """Human-readable summary lines of a run's metrics."""
+    """Human-readable summary lines of a run's metrics and verdict.
+
+    ``summary`` carries :func:`redres_core.verdict.verdict_fields` (``outcome``,
+    ``outcome_reason``, ``mode``, late/held steps, watchdog engagements, ...).
+    """
+    outcome = str(summary.get("outcome", "?"))
+    reason = summary.get("outcome_reason") or ""
+    held = int(summary.get("held_steps", 0))
+    share = float(summary.get("held_share", 0.0))
     rows = [
+        ("outcome", outcome.upper() + (f" ({reason})" if reason else "")),
+        ("mode", str(summary.get("mode", "?"))),
+        ("late / held steps", f"{int(summary.get('late_steps', 0))} / {held}"
+                              + (f" ({100 * share:.1f} %)" if held else "")),
+        ("watchdog engagements", str(int(summary.get("watchdog_engagements", 0)))),
         ("max |tau|", f"{summary['max_abs_tau']:.4g} N m"),
         ("rms ||tau||", f"{summary['rms_tau']:.4g} N m"),
         ("max task error", f"{summary['max_task_error']:.3e} m"),
         ("final task error", f"{summary['final_task_error']:.3e} m"),
         ("max |qdot|", f"{summary['max_abs_qdot']:.4g} rad/s"),
         ("max cond(J M^(k-2) J^T)", f"{summary['max_cond']:.4g}"),
-        ("diverged", str(summary["diverged"]) + (f" ({summary['diverged_reason']})"
-                                                 if summary.get("diverged_reason") else "")),
-        ("simulated", f"{summary['t_end']:.3f} s in {summary['steps']} steps"),
+        ("simulated", _simulated(summary)),
     ]
     if "wall_s" in summary:
         rows.append(("wall", f"{summary['wall_s']:.3f} s (rtf {summary['rtf']:.1f}x)"))
     width = max(len(name) for name, _ in rows)
     return "\n".join(f"  {name:<{width}}  {value}" for name, value in rows)
+
+
+def _simulated(summary: dict[str, Any]) -> str:
+    """``5.000 s in 5000 steps``; ``2.224 s: 2224 of 5000 plant steps`` for a run that
+    ended early; the recorded torque rows when they differ (realtime skips states)."""
+    rows = int(summary["steps"])
+    done = int(summary.get("steps_done", rows))
+    planned = summary.get("steps_planned")
+    text = f"{summary['t_end']:.3f} s in {done} steps"
+    if planned is not None and int(planned) != done:
+        text = f"{summary['t_end']:.3f} s: {done} of {int(planned)} plant steps"
+    if rows != done:
+        text += f" ({rows} with a recorded torque)"
+    return text
 
 
 def dump_json(obj: dict[str, Any]) -> str:
@@ -80,9 +109,12 @@ def _parse_set_at(texts: Sequence[str], dt: float) -> list[Any]:
 
 
 def cmd_sim(args: argparse.Namespace) -> int:
-    """Run a scenario headless, print its summary, record its bag."""
+    """Run a scenario headless, print its summary, record its bag; exit with its verdict's
+    code (:class:`redres_core.errors.ExitCode`: diverged 3, off the path 4, interrupted
+    130)."""
     from redres_core.params import load_scenario
     from redres_core.sim import build, run_headless
+    from redres_core.verdict import judge
 
     from redres_tools.runbag import check_bag_target, default_bag_path, write_sim_bag
 
@@ -95,9 +127,8 @@ def cmd_sim(args: argparse.Namespace) -> int:
     if not args.no_bag:
         bag = Path(args.out) if args.out else default_bag_path(name)
         check_bag_target(bag)
-    run = run_headless(params, changes)
+    run = run_headless(params, changes)    # a SIGINT ends it "interrupted", rows kept
     summary = run.summary()
-    summary["diverged_reason"] = run.diverged_reason
     summary["scenario"] = name
     if bag is not None:
         write_sim_bag(run, bag, scenario=name)
@@ -109,7 +140,10 @@ def cmd_sim(args: argparse.Namespace) -> int:
               f"damping {params['damping']}, pinv {params['pinv']})")
         print(format_summary(summary))
         print(f"  bag  {bag}" if bag is not None else "  bag  (not recorded)")
-    return EXIT_OK
+    verdict = judge(run.facts)
+    if not verdict.ok:
+        print(f"redres sim: {verdict.outcome}: {verdict.reason}", file=sys.stderr)
+    return int(verdict.exit_code)
 
 
 def _add_sim(sub: Any) -> None:
@@ -166,22 +200,35 @@ def _load_plugins() -> None:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    """Entry point of ``redres``; returns the process exit code."""
-    from redres_tools.bagio import BagError
+    """Entry point of ``redres``; returns the process exit code (:class:`ExitCode`).
+
+    Every error raised on purpose is a :class:`redres_core.errors.RedresError` (the tools'
+    :class:`RedresToolsError` among them): one line ``redres <cmd>: error: ...`` on stderr
+    and the error's own ``exit_code`` (bad input, 2, when it carries none). A reader that
+    closes stdout or stderr early (``| head -n 1``) is no error: the command finishes and
+    exits with its own code, the output nobody reads is dropped (:mod:`redres_tools.stdio`).
+    """
+    from redres_tools.stdio import quiet_closed_pipes
 
     parser = build_parser()
-    args = parser.parse_args(argv)
     try:
-        return int(args.func(args))
-    except (RedresError, UsageError, BagError) as err:
-        print(f"redres {args.command}: error: {err}", file=sys.stderr)
-        return EXIT_USAGE
-    except RedresToolsError as err:
-        print(f"redres {args.command}: error: {err}", file=sys.stderr)
-        return getattr(err, "exit_code", EXIT_USAGE)
-    except KeyboardInterrupt:
-        print(f"redres {args.command}: interrupted", file=sys.stderr)
-        return 130
+        with quiet_closed_pipes():
+            args = parser.parse_args(argv)  # --help, usage errors: guarded too
+            try:
+                return int(args.func(args))
+            except RedresError as err:
+                print(f"redres {args.command}: error: {err}", file=sys.stderr)
+                return int(getattr(err, "exit_code", ExitCode.USAGE))
+            except KeyboardInterrupt:
+                print(f"redres {args.command}: interrupted", file=sys.stderr)
+                return int(ExitCode.INTERRUPTED)
+    except BrokenPipeError:
+        # a pipe other than the guarded stdout/stderr (the Python docs' recipe, exit 1)
+        with contextlib.suppress(OSError, ValueError):
+            devnull = os.open(os.devnull, os.O_WRONLY)
+            os.dup2(devnull, sys.stdout.fileno())
+            os.close(devnull)
+        return int(ExitCode.FAILURE)
 
 
 if __name__ == "__main__":

@@ -7,7 +7,11 @@ runtime parameter changed).
 
 compare: overlays τ(t) (one subplot per joint, one line per bag) and the task error, and
 writes one table (Markdown on stdout, ``compare.json``, ``compare.csv``) with a row per
-bag; default output ``compare/<YYYYmmdd-HHMMSS>``.
+bag; default output ``compare/<YYYYmmdd-HHMMSS>``; an existing ``--out`` folder and a
+single bag are refused (exit 2).
+
+Both show each run's verdict (``outcome``: ``ok``, ``diverged``, ``interrupted`` ...,
+:mod:`redres_tools.bagverdict`) in the header, the tables, the figure titles and the JSON.
 """
 
 from __future__ import annotations
@@ -23,7 +27,7 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-from redres_tools.cli import EXIT_OK, register
+from redres_tools.cli import EXIT_OK, UsageError, register
 from redres_tools.errors import RedresToolsError
 
 #: figure file -> plots function name, in the order written.
@@ -159,6 +163,13 @@ def analysis_table(result: dict[str, Any]) -> str:
     return markdown_table(header, rows)
 
 
+def _outcome_text(series: Any) -> str:
+    """``outcome ok (headless)`` or ``INTERRUPTED (stopped by a signal after ...)``."""
+    v = series.verdict
+    mode = series.known_facts.mode
+    return f"outcome ok ({mode})" if v.ok else f"{v.headline}, {mode}"
+
+
 def write_figures(series: Any, out: Path, *, dpi: int) -> list[Path]:
     """Write the single-run figures of :data:`FIGURES` into ``out``."""
     from redres_tools import plots
@@ -187,8 +198,8 @@ def cmd_analyze(args: argparse.Namespace) -> int:
     print(f"scenario {series.scenario} ({series.source or 'unknown source'}), path "
           f"{p.get('path')}, k = {p['k']:g}, gravity {'on' if p['gravity'] else 'off'}, "
           f"damping {'on' if p['damping'] else 'off'}, pinv {p['pinv']}; "
-          f"{result['run']['steps']} steps to t = {result['run']['t_end']:.3f} s"
-          + (f"; DIVERGED ({series.diverged_reason})" if series.diverged else ""))
+          f"{result['run']['steps']} steps to t = {result['run']['t_end']:.3f} s; "
+          f"{_outcome_text(series)}")
     for w in series.warnings:
         print(f"redres analyze: warning: {series.label}: {w}", file=sys.stderr)
     print()
@@ -223,10 +234,13 @@ def compare_rows(series: Sequence[Any]) -> list[dict[str, Any]]:
     from redres_tools.analysis import metrics
     from redres_tools.plots import param_evolution
 
+    from redres_tools.analysis import verdict_of
+
     rows = []
     for s in series:
         p = s.params
         m = metrics(s)
+        v = verdict_of(s)
         rows.append({
             "label": s.label,
             "bag": str(s.path) if s.path is not None else "",
@@ -238,6 +252,14 @@ def compare_rows(series: Sequence[Any]) -> list[dict[str, Any]]:
             "damping": param_evolution(s, "damping"),
             "pinv": param_evolution(s, "pinv"),
             "changes": len(s.changes),
+            "outcome": v["outcome"],
+            "outcome_reason": v["outcome_reason"],
+            "mode": v["mode"],
+            "steps_planned": v["steps_planned"],
+            "late_steps": v["late_steps"],
+            "held_steps": v["held_steps"],
+            "watchdog_engagements": v["watchdog_engagements"],
+            "foreign_messages": v["foreign_messages"],
             **m,
         })
     return rows
@@ -246,11 +268,18 @@ def compare_rows(series: Sequence[Any]) -> list[dict[str, Any]]:
 def compare_table(rows: Sequence[dict[str, Any]]) -> str:
     """Markdown table of :func:`compare_rows`."""
     header = ["bag", "scenario", "path", "k", "gravity", "damping", "pinv", "t_end [s]",
-              *[h for h, _, _ in METRIC_COLUMNS], "diverged"]
+              *[h for h, _, _ in METRIC_COLUMNS], "outcome"]
     body = [[r["label"], r["scenario"], str(r["path"]), r["k"], r["gravity"], r["damping"],
-             r["pinv"], fmt(r["t_end"], ".3f"), *_metric_cells(r), fmt(r["diverged"])]
+             r["pinv"], fmt(r["t_end"], ".3f"), *_metric_cells(r), _outcome_cell(r)]
             for r in rows]
     return markdown_table(header, body)
+
+
+def _outcome_cell(row: dict[str, Any]) -> str:
+    """``ok`` or ``interrupted: stopped by a signal after 2224 of 5000 steps``."""
+    if row["outcome"] == "ok":
+        return "ok"
+    return f"{row['outcome']}: {row['outcome_reason']}"
 
 
 def _write_csv(path: Path, rows: Sequence[dict[str, Any]]) -> Path:
@@ -282,6 +311,12 @@ def cmd_compare(args: argparse.Namespace) -> int:
     from redres_tools import plots
 
     start = time.perf_counter()
+    if len(args.bags) < 2:
+        raise UsageError(f"compare needs two or more bags, got {len(args.bags)} "
+                         f"({args.bags[0]}); use 'redres analyze' for one")
+    if args.out and Path(args.out).exists():
+        raise UsageError(f"output folder '{args.out}' already exists; refusing to "
+                         "overwrite it (give a new --out)")
     bags = [bag_dir(b) for b in args.bags]
     labels = _labels([b.resolve() if b.exists() else b for b in bags])
     series = [load_series(b, label) for b, label in zip(bags, labels, strict=True)]
@@ -329,7 +364,8 @@ def add(sub: Any) -> None:
         "error of several bags, and print one table row per bag (also compare.json and "
         "compare.csv). Bags may be of different scenarios and lengths.")
     c.add_argument("bags", nargs="+", metavar="BAG", help="bag folders (two or more)")
-    c.add_argument("--out", help="output folder (default compare/<YYYYmmdd-HHMMSS>)")
+    c.add_argument("--out", help="output folder to create, must not exist (default "
+                   "compare/<YYYYmmdd-HHMMSS>)")
     c.add_argument("--dpi", type=int, default=110, help="figure resolution (default 110)")
     c.add_argument("--no-plots", action="store_true", help="table only, no figures")
     c.set_defaults(func=cmd_compare)

@@ -24,7 +24,9 @@ from typing import Any
 
 import numpy as np
 
-from redres_tools.cli import EXIT_OK, UsageError, register
+from redres_core.errors import ExitCode
+
+from redres_tools.cli import UsageError, register
 from redres_tools.errors import RedresToolsError
 
 FORMATS = (".gif", ".mp4")
@@ -225,7 +227,7 @@ def cmd_animate(args: argparse.Namespace) -> int:
     print(f"redres animate: wrote {out} ({frames} frames at {args.fps:g} fps, "
           f"{frames / args.fps:.2f} s of playback for {series.t[-1] - series.t[0]:.3f} s "
           f"recorded) in {time.perf_counter() - start:.2f} s")
-    return EXIT_OK
+    return ExitCode.OK
 
 
 @register

@@ -37,7 +37,9 @@ from typing import Any
 
 import yaml
 
-from redres_tools.cli import EXIT_OK, register
+from redres_core.errors import ExitCode
+
+from redres_tools.cli import register
 from redres_tools.errors import RedresToolsError
 
 CLOCK_TOPIC = "/clock"
@@ -362,7 +364,7 @@ def cmd_play(args: argparse.Namespace) -> int:
                           "sim_s": stats.sim_s, "rate": args.rate,
                           "stopped": stats.stopped,
                           "clock_synthesized": bag.clock_synthesized}))
-    return EXIT_OK
+    return ExitCode.OK
 
 
 @register

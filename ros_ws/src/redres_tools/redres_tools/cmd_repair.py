@@ -6,7 +6,9 @@ metadata.yaml are kept next to the new ones as ``*.orig``) and prints its
 :class:`~redres_tools.bagio.RepairReport`; exit 0, also for a bag that was complete already.
 
 ``info`` prints a complete bag's message counts per topic, its time span and the keys of
-its ``custom_data``; an incomplete bag is an error (exit 2) that names ``redres bag repair``.
+its ``custom_data``; any other path is an error (exit 2) that says what is wrong and names
+``redres bag repair`` only when repair can fix it (an MCAP file without its footer or with
+a wrong metadata.yaml), never for a file that is not MCAP.
 
 Exit codes: 0 done, 2 not a bag / not repairable / incomplete (``info``).
 """
@@ -19,7 +21,9 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from redres_tools.cli import EXIT_OK, register
+from redres_core.errors import ExitCode
+
+from redres_tools.cli import register
 
 
 def cmd_repair(args: argparse.Namespace) -> int:
@@ -40,7 +44,52 @@ def cmd_repair(args: argparse.Namespace) -> int:
         }))
     else:
         print(f"redres bag repair: {report}")
-    return EXIT_OK
+    return ExitCode.OK
+
+
+def check_complete(bag: Path) -> None:
+    """Raise :class:`~redres_tools.bagio.BagFormatError` saying why ``bag`` is not a complete
+    MCAP bag; ``redres bag repair`` is advised only where it can help (it rebuilds a bag
+    from the records of an MCAP file: a missing footer or summary, a wrong or unreadable
+    metadata.yaml), never for another storage or a file that is not MCAP.
+    """
+    from redres_tools import bagio
+    from redres_tools.bagio import BagFormatError
+
+    repair = f"run 'redres bag repair {bag}'"
+    not_repairable = "not a bag 'redres bag repair' can fix"
+    try:
+        info: dict[str, Any] | None = bagio._load_metadata(bag)
+        meta_problem = ""
+    except BagFormatError as err:
+        info, meta_problem = None, err.problem
+    storage = None if info is None else info.get("storage_identifier")
+    if storage is not None and storage != "mcap":
+        raise BagFormatError(bag, f"storage {storage!r}: redres reads MCAP bags only "
+                                  f"({not_repairable})")
+    mcap_path = bagio._find_mcap(bag, info)
+    if not mcap_path.is_file():
+        raise BagFormatError(bag, f"no MCAP file {mcap_path.name} ({not_repairable})")
+    try:
+        with open(mcap_path, "rb") as fh:
+            head = fh.read(len(bagio.MCAP_MAGIC))
+    except OSError as err:
+        raise BagFormatError(bag, f"cannot read {mcap_path.name}: "
+                                  f"{err.strerror or err}") from err
+    if head != bagio.MCAP_MAGIC:
+        raise BagFormatError(bag, f"{mcap_path.name} is not an MCAP file ({not_repairable})")
+    if info is None:
+        raise BagFormatError(bag, f"{meta_problem}; {repair} to rebuild it from "
+                                  f"{mcap_path.name}")
+    bagio._check_mcap(bag, mcap_path)  # no footer: says "run 'redres bag repair'"
+    try:
+        stats = bagio._mcap_stats(bag, mcap_path)
+    except BagFormatError as err:
+        raise BagFormatError(bag, f"{err.problem}; {repair}") from err
+    if info.get("message_count") != stats.message_count:
+        raise BagFormatError(bag, f"metadata.yaml says {info.get('message_count')} "
+                                  f"messages, {mcap_path.name} holds "
+                                  f"{stats.message_count}; {repair}")
 
 
 def bag_info(path: Path) -> dict[str, Any]:
@@ -52,16 +101,16 @@ def bag_info(path: Path) -> dict[str, Any]:
     import yaml
     from rosbags.highlevel import AnyReader
 
-    from redres_tools.bagio import BagFormatError, is_complete
+    from redres_tools.bagio import BagFormatError
 
     bag = Path(path)
     if bag.is_file() and bag.suffix == ".mcap":
         bag = bag.parent
-    if not (bag / "metadata.yaml").is_file():
+    if not bag.exists():
+        raise BagFormatError(bag, "does not exist")
+    if not bag.is_dir() or not ((bag / "metadata.yaml").is_file() or any(bag.glob("*.mcap"))):
         raise BagFormatError(bag, "not a bag directory (no metadata.yaml)")
-    if not is_complete(bag):
-        raise BagFormatError(bag, f"incomplete (its recorder did not close it); run "
-                                  f"'redres bag repair {bag}'")
+    check_complete(bag)   # an MCAP file without metadata.yaml: repair rebuilds it
     meta = yaml.safe_load((bag / "metadata.yaml").read_text(encoding="utf-8")) or {}
     info = meta.get("rosbag2_bagfile_information", {}) if isinstance(meta, dict) else {}
     custom = info.get("custom_data") or {}
@@ -88,7 +137,7 @@ def cmd_info(args: argparse.Namespace) -> int:
     info = bag_info(Path(args.bag))
     if args.json:
         print(json.dumps(info))
-        return EXIT_OK
+        return ExitCode.OK
     out = sys.stdout
     print(f"bag: {info['bag']}", file=out)
     print(f"complete: yes; {info['message_count']} messages", file=out)
@@ -101,7 +150,7 @@ def cmd_info(args: argparse.Namespace) -> int:
     print(f"custom_data: {', '.join(info['custom_data_keys']) or '(none)'}", file=out)
     if info["scenario"] or info["source"]:
         print(f"scenario: {info['scenario']} (source {info['source']})", file=out)
-    return EXIT_OK
+    return ExitCode.OK
 
 
 @register

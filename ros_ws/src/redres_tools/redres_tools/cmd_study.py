@@ -14,7 +14,9 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from redres_tools.cli import EXIT_FAIL, EXIT_OK, register
+from redres_core.errors import ExitCode
+
+from redres_tools.cli import register
 
 
 def cmd_study(args: argparse.Namespace) -> int:
@@ -32,7 +34,7 @@ def cmd_study(args: argparse.Namespace) -> int:
         print(line)
     for err in result.errors:
         print(f"redres study: error: {err}", file=sys.stderr)
-    return EXIT_FAIL if result.errors else EXIT_OK
+    return ExitCode.FAILURE if result.errors else ExitCode.OK
 
 
 @register

@@ -5,21 +5,33 @@ Sequence (every wait is a wall-clock polling loop with short sleeps; nothing blo
 1. resolve the scenario (:func:`redres_core.params.load_scenario`) and the model; check the
    bag target (:func:`redres_tools.runbag.check_bag_target`): errors exit 2 before any
    process starts;
-2. isolation: the user's ``ROS_DOMAIN_ID`` if set, else a free one leased from
-   :mod:`redres_tools.domains`; ``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST`` for every child;
+2. isolation: a free domain leased from :mod:`redres_tools.domains` (free by
+   construction, no wait), or the user's ``ROS_DOMAIN_ID`` if set: then a pre-flight
+   refuses it (exit 2, nothing started or written) if another redres launch holds its
+   launch lock or the probe finds another graph there (redres nodes, or publishers on the
+   contract's topics; up to 3.5 s, one discovery announcement period, when there is none);
+   ``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST`` for every child;
 3. a run dir (temp) with the resolved params file (``use_sim_time`` true, plant
    ``autostart`` false), the recorder's files, node statistics and logs;
 4. start the recorder, wait for its ready file; start ``redres_traj``,
-   ``redres_controller``, ``redres_sim``; wait until the graph is complete (a small rclpy
-   node checks every expected publisher/subscription of every node and of the recorder)
-   plus a short grace; call ``/redres_sim/start``;
+   ``redres_controller``, ``redres_sim`` and tell the recorder their pids (it records only
+   these nodes in these processes, counts the rest, and creates the bag at the plant's
+   first ``/clock``); wait until the graph is complete (a small rclpy node checks every
+   expected publisher/subscription of every node and of the recorder) plus a short
+   grace, refuse (exit 2, no bag) if anything else publishes there; call
+   ``/redres_sim/start``;
 5. wait for: the plant's exit 0 (done) | any process dying (stop the rest, keep the bag,
    exit 1 naming it with the tail of its log) | the timeout (exit 1) | SIGINT/SIGTERM
-   (stop everything cleanly, bag kept, exit 130);
+   (stop everything cleanly, bag kept, its summary and verdict ``interrupted``, exit 130);
+   with ``progress`` (stderr a terminal, no ``--json``) one self-overwriting line shows
+   simulated time, steps/s and the ETA, from the plant's ``/diagnostics`` (~1 Hz, read by
+   the launcher's probe; redrawn 2x/s);
 6. SIGINT traj and controller, collect their statistics, write the expected counts for
    the recorder, SIGINT it, wait; verify that the bag holds exactly what every node says
    it published on every step topic (exit 1 naming the topic otherwise, bag kept);
-7. read the bag back and summarize it like ``redres sim`` (:mod:`redres_tools.bagmetrics`).
+7. read the bag back and summarize it like ``redres sim`` (:mod:`redres_tools.bagmetrics`),
+   with the run's verdict from the bag (:mod:`redres_tools.bagverdict`: the plant's
+   recorded facts); the exit code is the verdict's (:class:`redres_core.errors.ExitCode`).
 
 Children run in their own sessions (a terminal's Ctrl-C reaches only the launcher, which
 stops them in order) and, where util-linux ``setpriv`` exists, with a parent-death signal
@@ -59,6 +71,21 @@ START_TIMEOUT_S = 10.0
 STOP_GRACE_S = 5.0
 RECORDER_STOP_S = 15.0
 POLL_S = 0.02
+#: pre-flight on a domain the user exported: with nothing found, the probe looks this long
+#: [s]. Every Fast DDS participant announces itself at least every 3 s (its lease
+#: announcement period; ours too after the 30 initial ones), so this sees every live one
+#: on the host even if it did not answer the probe; most answer at once (0.2-1.7 s after
+#: the probe's creation on this 2-core machine with two busy loops) ...
+PREFLIGHT_S = 3.5
+#: ... with something found: at least this long [s], to name all of it ...
+PREFLIGHT_NAMING_S = 1.0
+#: ... and until the graph it sees has not changed for this long, every publisher named [s]
+PREFLIGHT_QUIET_S = 0.5
+#: ... but never longer than this [s]
+PREFLIGHT_MAX_S = 6.0
+#: node names (and prefixes) that are redres's: such a node on the domain is another graph
+REDRES_NODE_PREFIXES: tuple[str, ...] = (*NODES, "redres_recorder", "redres_launch_",
+                                         "redres_play")
 
 #: topic -> node publishing it (the step topics of docs/design.md).
 PUBLISHER_OF: dict[str, str] = {
@@ -255,14 +282,78 @@ class GraphProbe:
             missing.append(f"service {START_SERVICE}")
         return missing
 
-    def duplicates(self) -> list[str]:
-        """Step topics with more than one publisher (another graph on this domain?)."""
-        dup = []
-        for topic in PUBLISHER_OF:
-            pubs = self.node.get_publishers_info_by_topic(topic)
-            if len(pubs) > 1:
-                dup.append(f"{topic} ({len(pubs)} publishers)")
-        return dup
+    def foreign_graph(self, members: Mapping[str, int] | None = None,
+                      own_nodes: Sequence[str] = ()) -> tuple[list[str], bool]:
+        """What the probe sees of another graph, and whether discovery is still under way.
+
+        Another graph: a node with a redres name (:data:`REDRES_NODE_PREFIXES`) that is not
+        one of ours, and any publisher on a contract topic but ``/parameter_events`` (every
+        rclpy node has one) that is not one of ``members`` (node name -> pid: the launch's
+        processes, by the pid in the endpoint's Fast DDS GUID, see
+        :func:`redres_tools.recorder.gid_pid16`). ``own_nodes``: further names of ours (the
+        recorder). Each item reads ``/name`` or ``/name publishing /topic, ...``; under way:
+        a publisher the graph has not named yet.
+        """
+        from redres_tools.recorder import gid_pid16
+
+        own = {self.node.get_name(), *own_nodes, *(members or {})}
+        pid16 = {name: pid & 0xFFFF for name, pid in (members or {}).items()}
+        seen: dict[str, int] = {}
+        for name, ns in self.node.get_node_names_and_namespaces():
+            full = name if ns in ("/", "") else f"{ns.rstrip('/')}/{name}"
+            seen[full] = seen.get(full, 0) + 1
+        found: dict[str, set[str]] = {}
+        for full, n in seen.items():
+            if full.startswith(REDRES_NODE_PREFIXES) and (full not in own or n > 1):
+                found.setdefault(f"/{full}" + (f" (x{n})" if n > 1 else ""), set())
+        under_way = False
+        for topic in T.TOPIC_TYPES:
+            if topic == T.PARAMETER_EVENTS:
+                continue
+            for info in self.node.get_publishers_info_by_topic(topic):
+                name = info.node_name
+                if not name or name.startswith("_NODE_NAME_UNKNOWN"):
+                    if gid_pid16(bytes(info.endpoint_gid)) in pid16.values():
+                        continue    # one of ours, not named in the graph yet
+                    under_way = True
+                    found.setdefault("an unnamed node", set()).add(topic)
+                    continue
+                if info.node_namespace not in ("/", ""):
+                    name = f"{info.node_namespace.rstrip('/')}/{name}"
+                if name in pid16 and gid_pid16(bytes(info.endpoint_gid)) == pid16[name]:
+                    continue
+                key = f"/{name}" + (f" (x{seen[name]})" if seen.get(name, 0) > 1 else "")
+                found.setdefault(key, set()).add(topic)
+        return [key + (f" publishing {', '.join(sorted(tops))}" if tops else "")
+                for key, tops in sorted(found.items())], under_way
+
+    def wait_foreign_graph(self, check: Callable[[], None]) -> list[str]:
+        """Look for another graph on a domain where nothing of ours runs yet (pre-flight):
+        what is found (:meth:`foreign_graph`, [] for nothing) once the view is settled (no
+        change for :data:`PREFLIGHT_QUIET_S`, every publisher named) and
+        :data:`PREFLIGHT_NAMING_S` (something found) or :data:`PREFLIGHT_S` (nothing) have
+        passed; at most :data:`PREFLIGHT_MAX_S`.
+
+        Found early, as a rule: the probe announces itself every 0.1 s and an existing Fast
+        DDS participant answers a participant it discovers at once with its own data
+        (``PDPListener``: ``assignRemoteEndpoints``); nothing found is only sure after one
+        announcement period of the others (3 s), hence :data:`PREFLIGHT_S`.
+        """
+        t0 = time.monotonic()
+        last: list[str] | None = None
+        changed = t0
+        while True:
+            check()
+            found, under_way = self.foreign_graph()
+            now = time.monotonic()
+            if found != last:
+                last, changed = found, now
+            settled = not under_way and now - changed >= PREFLIGHT_QUIET_S
+            if settled and now - t0 >= (PREFLIGHT_NAMING_S if found else PREFLIGHT_S):
+                return found
+            if now - t0 >= PREFLIGHT_MAX_S:
+                return found
+            time.sleep(POLL_S)
 
     def start(self, timeout: float, check: Callable[[], None]) -> str:
         """Call /redres_sim/start; return its message. ``check`` runs while waiting."""
@@ -307,11 +398,16 @@ class LaunchOptions:
     timeout: float | None = None
     keep_logs: bool = False
     graph_timeout: float = GRAPH_TIMEOUT_S
+    progress: bool = False
 
 
 @dataclass
 class LaunchResult:
-    """Outcome of a successful launch."""
+    """Outcome of a launch that recorded a readable bag (done or interrupted).
+
+    ``summary`` carries the verdict (``outcome``, ``outcome_reason``, mode, late/held
+    steps, ...); ``exit_code`` is the verdict's (130 when interrupted).
+    """
 
     params: dict[str, ParamValue]
     scenario: str
@@ -324,6 +420,8 @@ class LaunchResult:
     wall_s: float
     warnings: list[str] = field(default_factory=list)
     timings: dict[str, float] = field(default_factory=dict)
+    exit_code: int = EXIT_OK
+    interrupted: bool = False
 
 
 def default_timeout(params: Mapping[str, ParamValue]) -> float:
@@ -370,6 +468,109 @@ class _SignalFlag:
             raise Interrupted()
 
 
+def n_steps_of(params: Mapping[str, ParamValue]) -> int:
+    """Plant steps of the scenario (:func:`redres_core.sim.n_steps`)."""
+    from redres_core.sim import n_steps
+
+    return n_steps(params)
+
+
+class _Progress:
+    """One self-overwriting progress line on a terminal: simulated time, steps/s, ETA.
+
+    Fed by the plant's ``/diagnostics`` (its ``step`` value, ~1 Hz and on state changes)
+    through the launcher's probe; redrawn every :attr:`PERIOD_S` (the ETA counts down in
+    between). steps/s is the mean since the start call, so the ETA is steady.
+    """
+
+    PERIOD_S = 0.5
+
+    def __init__(self, out: TextIO, dt: float, steps: int) -> None:
+        self.out = out
+        self.dt = dt
+        self.steps = max(int(steps), 1)
+        self.t_start: float | None = None
+        self.step = 0
+        self.t_step: float | None = None
+        self.rate = math.nan
+        self._next_draw = 0.0
+        self._drawn = False
+        self._sub: Any = None
+        self.received = 0
+
+    def subscribe(self, probe: GraphProbe) -> None:
+        """Read the plant's statuses with the probe's node (volatile reader, live only)."""
+        from diagnostic_msgs.msg import DiagnosticArray
+        from rclpy.qos import QoSProfile, ReliabilityPolicy
+
+        qos = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
+        self._sub = probe.node.create_subscription(DiagnosticArray, T.DIAGNOSTICS,
+                                                   self._on_diagnostics, qos)
+
+    def started(self, now: float) -> None:
+        self.t_start = now
+
+    def _on_diagnostics(self, msg: Any) -> None:
+        self.received += 1
+        for status in msg.status:
+            if status.name.lstrip("/") != NODE_SIM:
+                continue
+            values = {kv.key: kv.value for kv in status.values}
+            try:
+                step = int(values["step"])
+            except (KeyError, ValueError):
+                continue
+            self.update(step, time.monotonic())
+
+    def update(self, step: int, now: float) -> None:
+        """The plant reported ``step`` at wall time ``now`` [s, monotonic]."""
+        if step < self.step:
+            return
+        self.step, self.t_step = step, now
+        if self.t_start is not None and now > self.t_start and step > 0:
+            self.rate = step / (now - self.t_start)
+
+    def line(self, now: float) -> str:
+        """The progress text at wall time ``now``."""
+        total = self.steps * self.dt
+        text = f"t = {self.step * self.dt:.2f} / {total:.2f} s"
+        if math.isfinite(self.rate) and self.rate > 0 and self.t_step is not None:
+            eta = max((self.steps - self.step) / self.rate - (now - self.t_step), 0.0)
+            text += f"  {self.rate:.0f} steps/s  ETA {eta:.0f} s"
+        else:
+            text += "  (waiting for the plant's first report)"
+        return f"redres launch: {text}"
+
+    def tick(self, probe: GraphProbe, now: float) -> None:
+        """Every :attr:`PERIOD_S`: take the statuses that came (a few spins of the probe,
+        nothing in between: its executor costs CPU the run needs) and redraw."""
+        if now < self._next_draw:
+            return
+        for _ in range(16):
+            before = self.received
+            probe.executor.spin_once(timeout_sec=0.0)
+            if self.received == before:        # nothing was waiting
+                break
+        self.draw(time.monotonic())
+
+    def draw(self, now: float) -> None:
+        if now < self._next_draw:
+            return
+        self._next_draw = now + self.PERIOD_S
+        with contextlib.suppress(OSError, ValueError):
+            self.out.write(f"\r{self.line(now)}\x1b[K")
+            self.out.flush()
+            self._drawn = True
+
+    def clear(self) -> None:
+        """Erase the line (before any other output)."""
+        if self._drawn:
+            with contextlib.suppress(OSError, ValueError):
+                self.out.write("\r\x1b[K")
+                self.out.flush()
+            self._drawn = False
+
+
 class Launch:
     """One ``redres launch`` run (see the module docstring). Use :meth:`run`."""
 
@@ -386,6 +587,9 @@ class Launch:
         self.warnings: list[str] = []
         self.timings: dict[str, float] = {}
         self._t0 = time.monotonic()
+        self.run_t0: float | None = None      # wall time of the start call
+        self.run_end: float | None = None     # ... and of the end of the run (or its stop)
+        self.verdict: Any = None              # redres_core.verdict.Verdict of the bag
 
     def mark(self, phase: str) -> None:
         """Record the wall time [s] since the launch began at the end of ``phase``."""
@@ -406,17 +610,30 @@ class Launch:
         self.params = load_scenario(self.scenario_path, self.opts.overrides)
         build(self.params)  # model and sizes, before anything starts
         self.bag = Path(self.opts.out) if self.opts.out else default_bag_path(self.name)
+        bag_parent_existed = self.bag.parent.exists()
         check_bag_target(self.bag)
         self.timeout = (self.opts.timeout if self.opts.timeout is not None
                         else default_timeout(self.params))
         if not (self.timeout > 0 and math.isfinite(self.timeout)):
             raise LaunchError(f"--timeout must be > 0 s, got {self.opts.timeout}", EXIT_USAGE)
         self.domain_id = self._pick_domain()
+        if self.domain_exported:
+            try:
+                self._preflight()
+            except BaseException:
+                if not bag_parent_existed:   # leave no empty bags/ behind either
+                    with contextlib.suppress(OSError):
+                        self.bag.parent.rmdir()
+                raise
 
     def _pick_domain(self) -> int:
-        from redres_tools.domains import lease_free_domain
+        """The user's ROS_DOMAIN_ID (its launch lock claimed: another redres launch there is
+        noted for :meth:`_preflight`) or a free domain leased with its launch lock."""
+        from redres_tools.domains import DomainBusy, claim_for_launch, lease_free_domain
 
         given = os.environ.get("ROS_DOMAIN_ID", "").strip()
+        self.domain_exported = bool(given)
+        self.domain_busy: DomainBusy | None = None
         if given:
             try:
                 domain = int(given)
@@ -425,9 +642,46 @@ class Launch:
                                   EXIT_USAGE) from None
             if not 0 <= domain <= 232:
                 raise LaunchError(f"ROS_DOMAIN_ID={domain} is outside 0..232", EXIT_USAGE)
+            try:
+                self.lease = claim_for_launch(domain)
+            except DomainBusy as err:
+                self.domain_busy = err
             return domain
-        self.lease = lease_free_domain()
+        self.lease = lease_free_domain(for_launch=True)
         return int(self.lease.domain_id)
+
+    def _preflight(self) -> None:
+        """On a domain the user exported: refuse (exit 2, before any process, bag or run
+        file exists) if another graph is there: another redres launch holding the domain's
+        launch lock, or what the probe finds (:meth:`GraphProbe.wait_foreign_graph`). The
+        probe stays up for the launch. A leased domain is free by construction: no wait."""
+        from redres_core.errors import ExitCode
+
+        try:
+            self._start_probe()
+            assert self.probe is not None
+            found = self.probe.wait_foreign_graph(lambda: None)
+        except BaseException:
+            self._release_preflight()
+            raise
+        busy = self.domain_busy
+        if not found and busy is None:
+            return
+        self._release_preflight()
+        what = "; ".join(found) if found else "no node seen yet"
+        who = f"{busy} (nodes: {what})" if busy is not None else \
+            f"another graph runs on ROS_DOMAIN_ID={self.domain_id}: {what}"
+        raise LaunchError(f"{who}; refusing to launch into it, nothing started or "
+                          f"recorded; unset ROS_DOMAIN_ID to let redres launch lease a free "
+                          f"domain, or export an unused one", int(ExitCode.USAGE))
+
+    def _release_preflight(self) -> None:
+        if self.probe is not None:
+            self.probe.close()
+            self.probe = None
+        if self.lease is not None:
+            self.lease.release()
+            self.lease = None
 
     # -- processes ----------------------------------------------------------------------
     def _env(self) -> dict[str, str]:
@@ -443,7 +697,7 @@ class Launch:
 
     def _spawn(self, name: str, cmd: Sequence[str], deathsig: str = "KILL") -> Proc:
         log = self.log_dir / f"{name}.log"
-        pass_fds = (self.lease.fd,) if self.lease is not None and self.lease.fd >= 0 else ()
+        pass_fds = tuple(self.lease.fds) if self.lease is not None else ()
         with open(log, "wb") as fh:
             popen = subprocess.Popen(_pdeathsig_prefix(deathsig) + list(cmd), env=self.env,
                                      stdout=fh, stderr=subprocess.STDOUT,
@@ -500,6 +754,7 @@ class Launch:
         self.ready_file = self.run_dir / "recorder.ready"
         self.expected_file = self.run_dir / "recorder.expected.json"
         self.counts_file = self.run_dir / "recorder.counts.json"
+        self.members_file = self.run_dir / "launch.members.json"
         self.env = self._env()
 
     def _start_recorder(self) -> None:
@@ -511,6 +766,8 @@ class Launch:
                                "--ready-file", str(self.ready_file),
                                "--expected-file", str(self.expected_file),
                                "--counts-file", str(self.counts_file),
+                               "--members-file", str(self.members_file),
+                               "--start-on-clock",
                                "--node-name", self.recorder_node], deathsig="TERM")
 
     def _wait_recorder_ready(self) -> None:
@@ -527,12 +784,46 @@ class Launch:
         for name in (NODE_TRAJ, NODE_CONTROLLER, NODE_SIM):
             self._spawn(name, [exes[name], "--ros-args", "--params-file",
                                str(self.params_file)])
+        # the recorder keeps only these nodes in these processes (setpriv execs: same pid)
+        _write_json_atomic(self.members_file, {"nodes": self.members()})
+
+    def members(self) -> dict[str, int]:
+        """The launch's nodes and their processes: node name -> pid."""
+        return {name: self.procs[name].popen.pid for name in NODES if name in self.procs}
 
     def _start_probe(self) -> None:
-        os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"  # this process's probe
-        if self.dds_profile is not None:
-            os.environ["FASTRTPS_DEFAULT_PROFILES_FILE"] = str(self.dds_profile)
-        self.probe = GraphProbe(self.domain_id)
+        """The launcher's probe (once: the pre-flight's is kept). Before the run dir exists
+        (pre-flight) its DDS profile is a temporary file, and this process's environment is
+        restored afterwards (the run files and the children see the user's)."""
+        if self.probe is not None:
+            return
+        if self.run_dir is not None:
+            os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"  # this process's probe
+            if self.dds_profile is not None:
+                os.environ["FASTRTPS_DEFAULT_PROFILES_FILE"] = str(self.dds_profile)
+            self.probe = GraphProbe(self.domain_id)
+            return
+        saved = {k: os.environ.get(k) for k in ("ROS_AUTOMATIC_DISCOVERY_RANGE", *_PROFILE_VARS)}
+        rmw = os.environ.get("RMW_IMPLEMENTATION", "rmw_fastrtps_cpp")
+        profile: Path | None = None
+        try:
+            os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+            if rmw.startswith("rmw_fastrtps") and not any(saved[v] for v in _PROFILE_VARS):
+                fd, name = tempfile.mkstemp(prefix="redres-probe-", suffix=".xml")
+                profile = Path(name)
+                with os.fdopen(fd, "w", encoding="utf-8") as fh:
+                    fh.write(DDS_PROFILE_XML)
+                os.environ["FASTRTPS_DEFAULT_PROFILES_FILE"] = str(profile)
+            self.probe = GraphProbe(self.domain_id)
+        finally:
+            for key, value in saved.items():
+                if value is None:
+                    os.environ.pop(key, None)
+                else:
+                    os.environ[key] = value
+            if profile is not None:
+                with contextlib.suppress(OSError):
+                    profile.unlink()
 
     def _wait_graph(self) -> None:
         assert self.probe is not None
@@ -547,42 +838,72 @@ class Launch:
                                   f"{self.opts.graph_timeout:g} s; missing: "
                                   f"{'; '.join(missing)}")
             time.sleep(0.05)
-        dup = self.probe.duplicates()
-        if dup:
-            raise LaunchError(f"another redres graph seems to run on ROS_DOMAIN_ID="
-                              f"{self.domain_id}: {', '.join(dup)}; unset ROS_DOMAIN_ID to "
-                              f"let redres launch pick a free one")
+        self._refuse_foreign_graph()
         # a short grace for the last matches (transient-local readers would get anything
         # published before from the writers' history anyway)
         end = time.monotonic() + GRAPH_GRACE_S
         while time.monotonic() < end:
             self._check_alive()
             time.sleep(POLL_S)
+        # last look before the start call (which would reach every plant on the domain)
+        self._refuse_foreign_graph()
+
+    def _refuse_foreign_graph(self) -> None:
+        """Exit 2 (no bag: the recorder creates it at the first /clock) if nodes or
+        publishers that are not this launch's are on the domain (what the pre-flight missed
+        or what came since: a second publisher on a step topic, a node of our name)."""
+        from redres_core.errors import ExitCode
+
+        assert self.probe is not None
+        found, _ = self.probe.foreign_graph(self.members(), own_nodes=(self.recorder_node,))
+        if found:
+            raise LaunchError(f"another graph runs on ROS_DOMAIN_ID={self.domain_id}: "
+                              f"{'; '.join(found)}; refusing to start, nothing recorded; "
+                              f"unset ROS_DOMAIN_ID to let redres launch lease a free domain, "
+                              f"or export an unused one", int(ExitCode.USAGE))
 
     def _run(self) -> float:
         assert self.probe is not None
+        progress = _Progress(self.err, float(self.params["dt"]),  # type: ignore[arg-type]
+                             n_steps_of(self.params)) if self.opts.progress else None
+        if progress is not None:
+            progress.subscribe(self.probe)   # before the start: matched when steps flow
         t0 = time.monotonic()
+        self.run_t0 = t0
         self.start_message = self.probe.start(START_TIMEOUT_S, self._check_alive)
-        self.probe.close()  # idle from here on; keeps its CPU and traffic off the run
-        self.probe = None
+        if progress is None:
+            self.probe.close()  # idle from here on; keeps its CPU and traffic off the run
+            self.probe = None
+        else:
+            progress.started(time.monotonic())
         deadline = t0 + self.timeout
         plant = self.procs[NODE_SIM]
-        while True:
-            self.signals.check()
-            rc = plant.poll()
-            if rc is not None:
-                wall = time.monotonic() - t0
-                if rc != 0:
-                    raise self._died(plant, rc)
-                return wall
-            self._check_alive([n for n in self.procs if n != NODE_SIM])
-            if time.monotonic() >= deadline:
-                stats = _read_json(self.stats_dir / f"{NODE_SIM}.json") or {}
-                raise LaunchError(f"timeout: the run did not finish within {self.timeout:g} "
-                                  f"s of wall time (plant published "
-                                  f"{stats.get('published', {}).get(T.CLOCK, '?')} clock "
-                                  f"ticks so far; --timeout to wait longer)")
-            time.sleep(POLL_S)
+        try:
+            while True:
+                self.signals.check()
+                rc = plant.poll()
+                if rc is not None:
+                    wall = time.monotonic() - t0
+                    if rc != 0:
+                        raise self._died(plant, rc)
+                    return wall
+                self._check_alive([n for n in self.procs if n != NODE_SIM])
+                if time.monotonic() >= deadline:
+                    stats = _read_json(self.stats_dir / f"{NODE_SIM}.json") or {}
+                    raise LaunchError(f"timeout: the run did not finish within "
+                                      f"{self.timeout:g} s of wall time (plant published "
+                                      f"{stats.get('published', {}).get(T.CLOCK, '?')} "
+                                      f"clock ticks so far; --timeout to wait longer)")
+                if progress is not None and self.probe is not None:
+                    progress.tick(self.probe, time.monotonic())
+                time.sleep(POLL_S)
+        finally:
+            self.run_end = time.monotonic()
+            if progress is not None:
+                progress.clear()
+                if self.probe is not None:
+                    self.probe.close()
+                    self.probe = None
 
     def _collect_stats(self) -> None:
         for name in NODES:
@@ -676,19 +997,17 @@ class Launch:
                 self.warnings.append(f"{name} dropped messages: {dropped}")
 
     def _summarize(self, wall: float) -> dict[str, Any]:
+        """The bag's metrics and verdict (the one bag -> facts -> verdict path)."""
         from redres_tools.bagio import read_bag
         from redres_tools.bagmetrics import summarize_bag
+        from redres_tools.bagverdict import verdict_of_bag
 
-        run = self.stats.get(NODE_SIM, {}).get("run", {})
         data = read_bag(self.bag)
-        summary = summarize_bag(data, diverged=bool(run.get("diverged", False)))
+        summary = summarize_bag(data)
+        self.verdict = verdict_of_bag(data)[1]      # the same facts summarize_bag judged
         summary["wall_s"] = wall
         summary["rtf"] = summary["t_end"] / wall if wall > 0 else math.inf
         summary["steps_per_s"] = summary["steps"] / wall if wall > 0 else math.inf
-        reason = str(run.get("reason", ""))
-        if reason.startswith("diverged: "):
-            reason = reason[len("diverged: "):]  # as redres sim words it
-        summary["diverged_reason"] = reason if run.get("diverged") else ""
         summary["scenario"] = self.name
         summary["bag"] = str(self.bag)
         summary["domain_id"] = self.domain_id
@@ -729,14 +1048,19 @@ class Launch:
                 return LaunchResult(self.params, self.name, self.bag, self.domain_id,
                                     summary, self.stats, self.recorder_report or {},
                                     self.run_dir if self.opts.keep_logs else None, wall,
-                                    self.warnings, dict(self.timings))
+                                    self.warnings, dict(self.timings),
+                                    exit_code=int(self.verdict.exit_code))
             except Interrupted:
                 self._shutdown()
                 if self.run_dir is not None:
                     self.say(f"logs kept in {self.run_dir}")
                 where = self._bag_state()
-                raise LaunchError(f"interrupted; all nodes stopped, {where}",
-                                  EXIT_INTERRUPTED) from None
+                result = self._interrupted_result()
+                if result is None:
+                    raise LaunchError(f"interrupted; all nodes stopped, {where}",
+                                      EXIT_INTERRUPTED) from None
+                self.say(f"interrupted; all nodes stopped, {where}")
+                return result
             except BaseException as err:
                 self._shutdown()
                 if self.run_dir is not None:
@@ -747,6 +1071,29 @@ class Launch:
                 raise
             finally:
                 self._cleanup(keep=self.opts.keep_logs or not ok)
+
+    def _interrupted_result(self) -> LaunchResult | None:
+        """The summary of an interrupted run's bag (its verdict as the bag records it:
+        ``interrupted`` when the plant reported the signal), or None without a readable
+        bag with torques. Exit code 130 whatever the verdict: the user stopped it."""
+        from redres_tools.bagio import BagError, is_complete
+
+        if not (self.bag.exists() and is_complete(self.bag)):
+            return None
+        if self.run_t0 is None:
+            wall = 0.0
+        else:
+            wall = (self.run_end if self.run_end is not None else time.monotonic()) - \
+                self.run_t0
+        try:
+            summary = self._summarize(wall)
+        except BagError:
+            return None
+        # run_dir None: "logs kept in" was said already
+        return LaunchResult(self.params, self.name, self.bag, self.domain_id, summary,
+                            self.stats, self.recorder_report or {}, None, wall,
+                            self.warnings, dict(self.timings),
+                            exit_code=EXIT_INTERRUPTED, interrupted=True)
 
     def _bag_state(self) -> str:
         from redres_tools.bagio import is_complete

@@ -11,6 +11,7 @@ from __future__ import annotations
 from collections.abc import Sequence
 import math
 from pathlib import Path
+import textwrap
 from typing import Any
 
 import numpy as np
@@ -71,7 +72,8 @@ def param_evolution(s: RunSeries, name: str) -> str:
 
 
 def run_title(s: RunSeries) -> str:
-    """``label (scenario)`` over ``k = 2 → 1, gravity on, damping on, pinv robust``."""
+    """``label (scenario)`` over ``k = 2 → 1, gravity on, damping on, pinv robust`` (and the
+    outcome when it is not ``ok``: ``INTERRUPTED (stopped by a signal after ...)``)."""
     p = s.params
     bits = [f"k = {param_evolution(s, 'k')}"]
     for name in ("gravity", "damping"):
@@ -81,8 +83,9 @@ def run_title(s: RunSeries) -> str:
         bits.append(f"pinv {param_evolution(s, 'pinv')}")
     head = s.label if s.scenario in ("", s.label) else f"{s.label} ({s.scenario})"
     tail = ", ".join(bits)
-    if s.diverged:
-        tail += ", DIVERGED"
+    verdict = s.verdict
+    if not verdict.ok:
+        tail += "\n" + textwrap.fill(verdict.headline, width=110)
     return f"{head}\n{tail}"
 
 

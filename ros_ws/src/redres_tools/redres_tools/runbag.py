@@ -1,7 +1,10 @@
 """Bag paths and the recording of a headless run with the ROS graph's topic contract.
 
 A headless :class:`redres_core.sim.SimRun` is written as the very messages the ROS graph
-publishes (docs/design.md), so that one analysis path serves both.
+publishes (docs/design.md), so that one analysis path serves both; that includes the
+plant's final ``/diagnostics`` status (name ``redres_sim``) carrying the run's facts as
+JSON under :data:`redres_core.verdict.FACTS_KEY`, from which every tool takes the verdict
+(:mod:`redres_tools.bagverdict`).
 """
 
 from __future__ import annotations
@@ -13,13 +16,18 @@ from collections.abc import Mapping
 from pathlib import Path
 
 from redres_core import topics
-from redres_core.params import ParamValue, to_params_yaml
+from redres_core.params import NODE_SIM, ParamValue, to_params_yaml
 from redres_core.sim import SimRun
+from redres_core.verdict import FACTS_KEY
 
 from redres_tools import __version__, bagio
 from redres_tools.errors import RedresToolsError
 
 DEFAULT_BAG_ROOT = Path("bags")
+#: ``hardware_id`` of every redres DiagnosticStatus (redres_ros.common.HARDWARE_ID)
+HARDWARE_ID = "redres"
+#: DiagnosticStatus levels
+_OK, _WARN, _ERROR = 0, 1, 2
 
 
 def default_bag_path(scenario: str, *, root: Path = DEFAULT_BAG_ROOT,
@@ -65,6 +73,25 @@ def custom_data(params: Mapping[str, ParamValue], scenario: str,
     }
 
 
+def final_status(run: SimRun) -> tuple[int, str, str, dict[str, str]]:
+    """The plant's final ``/diagnostics`` status of a headless run, as
+    :func:`redres_tools.bagio.diagnostic_array` takes it: ``(level, name, message,
+    values)`` with ``values[FACTS_KEY] = run.facts.to_json()``."""
+    f = run.facts
+    if f.diverged:
+        level, message = _ERROR, f"diverged: {f.diverged_reason}"
+    elif f.interrupted:
+        level, message = _WARN, "stopped by a signal before the end of the run"
+    else:
+        level, message = _OK, f"run complete: {f.steps_done} steps"
+    t_end = int(run.t_ns[-1]) if len(run.t_ns) else 0
+    values = {"state": "finished" if f.complete else "stopped", "mode": f.mode,
+              "step": str(f.steps_done), "t_ns": str(t_end),
+              "last_step": str(f.steps_planned), "reason": message,
+              FACTS_KEY: f.to_json()}
+    return level, NODE_SIM, message, values
+
+
 def write_sim_bag(run: SimRun, path: Path, *, scenario: str) -> Path:
     """Write a headless run as a bag at ``path`` (via ``<path>.partial``, renamed at the end).
 
@@ -86,7 +113,7 @@ def write_sim_bag(run: SimRun, path: Path, *, scenario: str) -> Path:
     try:
         with bagio.BagWriter(tmp, custom_data=custom_data(run.params, scenario, "sim"),
                              flush_interval_s=None) as writer:
-            for topic in topics.STEP_TOPICS + (topics.PARAMETER_EVENTS,):
+            for topic in topics.STEP_TOPICS + (topics.PARAMETER_EVENTS, topics.DIAGNOSTICS):
                 writer.add_topic(topic, topics.TOPIC_TYPES[topic])
             for i in range(len(run.t_ns)):
                 t = int(run.t_ns[i])
@@ -112,6 +139,9 @@ def write_sim_bag(run: SimRun, path: Path, *, scenario: str) -> Path:
                     robust=robust, saturated=bool(run.saturated[i]))
                 writer.write(topics.CONTROLLER_STATE, t, bagio.joint_state(
                     t, fields, values, zeros, zeros))
+            t_end = int(run.t_ns[-1]) if len(run.t_ns) else 0
+            writer.write(topics.DIAGNOSTICS, t_end, bagio.diagnostic_array(
+                t_end, [final_status(run)], hardware_id=HARDWARE_ID))
     except BaseException:
         shutil.rmtree(staging, ignore_errors=True)
         raise

@@ -11,6 +11,8 @@ Every ``/clock`` is validated before use (dropped, counted, warned about and rep
 after t_end, the first one at t = 0, then strictly increasing (a duplicate or a step back
 is dropped) and, in lockstep, exactly one dt after the previous one (a jump is dropped: the
 plant never skips a step, and following a forged jump would starve the controller).
+In realtime mode the subscription keeps only the newest tick (a node that fell behind
+answers the present instead of a backlog) and ticks may skip steps.
 """
 
 from __future__ import annotations
@@ -24,9 +26,9 @@ from redres_core.model import robot_from_params
 from redres_core.params import NODE_TRAJ, check_lengths
 from redres_core.sim import n_steps
 from redres_core.traj import trajectory_from_params
-from redres_ros.common import (OK, RELIABLE_ALL, WARN, DiagnosticsPublisher, Drops, Stats,
-                               drop_values, f64, guard_time_source, run_node, to_stamp,
-                               valid_stamp_ns)
+from redres_ros.common import (LATEST_ONLY, OK, RELIABLE_ALL, WARN, DiagnosticsPublisher,
+                               Drops, Stats, drop_values, f64, guard_time_source, run_node,
+                               to_stamp, valid_stamp_ns)
 from redres_ros.params import declare_schema_params, validate_update
 from rosgraph_msgs.msg import Clock
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
@@ -55,7 +57,10 @@ class TrajNode(Node):
         self.drop = Drops(self, self.stats, CLOCK_DROPS)
         self.add_on_set_parameters_callback(lambda ps: validate_update(ps, node=self))
         self.pub = self.create_publisher(JointTrajectory, topics.REFERENCE, RELIABLE_ALL)
-        self.create_subscription(Clock, topics.CLOCK, self._on_clock, RELIABLE_ALL)
+        # realtime: only the newest tick matters (a backlog would feed the controller
+        # references for states long gone); lockstep: every tick, in order
+        self.create_subscription(Clock, topics.CLOCK, self._on_clock,
+                                 LATEST_ONLY if self.realtime else RELIABLE_ALL)
         guard_time_source(self, self.drop)
         self.diagnostics = DiagnosticsPublisher(self, self.stats, self._report,
                                                 lambda: self.last_clock_ns or 0)
