@@ -108,7 +108,9 @@ START_SERVICE = f"/{NODE_SIM}/start"
 #: participant announcements 100 ms apart instead of Fast DDS's 5. Processes that start
 #: at the same moment miss each other's first announcements and, with the default, only
 #: meet at the next periodic one (3 s); measured here: graph complete ~1.2 s instead of
-#: ~3.6 s after the nodes start.
+#: ~3.6 s after the nodes start. After those, a participant announces itself every 0.5 s
+#: instead of 3 s, so a client that joins later (``redres param``) sees a node within
+#: ~0.5 s (docs/notes/issue8-cli.md).
 #: Writers send a heartbeat every 100 ms instead of every 3 s: a reliable reader acks (and
 #: a transient-local reader that matched late gets the writer's history) within ~0.1 s,
 #: so a node's last messages before it exits (its final /diagnostics) are confirmed
@@ -119,6 +121,7 @@ DDS_PROFILE_XML = """<?xml version="1.0" encoding="UTF-8" ?>
     <rtps>
       <builtin>
         <discovery_config>
+          <leaseAnnouncement><sec>0</sec><nanosec>500000000</nanosec></leaseAnnouncement>
           <initialAnnouncements>
             <count>30</count>
             <period><nanosec>100000000</nanosec></period>
