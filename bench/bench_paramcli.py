@@ -26,8 +26,8 @@ run, on a leased ROS_DOMAIN_ID with localhost discovery. The target node runs wi
     the floor: interpreter start-up and ``import rclpy`` alone.
 
 ``--other PYTHONPATH`` adds rows of another copy of the tools, e.g. the last commit's:
-``git archive HEAD ros_ws/src/redres_tools ros_ws/src/redres_core | tar -x -C /tmp/old``,
-then ``--other /tmp/old/ros_ws/src/redres_tools:/tmp/old/ros_ws/src/redres_core``.
+``git archive HEAD ros_ws/src/redres_cli ros_ws/src/redres_core | tar -x -C /tmp/old``,
+then ``--other /tmp/old/ros_ws/src/redres_cli:/tmp/old/ros_ws/src/redres_core``.
 
 The target is a tiny rclpy node with a double parameter ``k`` (``--target stub``, the
 default) or the real ``redres_controller`` started alone from ``config/linear.yaml``
@@ -122,7 +122,7 @@ def env_for(domain_id: int, extra: dict[str, str] | None = None) -> dict[str, st
 
 @contextmanager
 def leased_domain() -> Iterator[int]:
-    from redres_tools.domains import lease_free_domain
+    from redres_cli.domains import lease_free_domain
 
     lease = lease_free_domain()
     try:
@@ -216,7 +216,7 @@ def node_profiles(tmp: Path) -> dict[str, Path]:
     """Fast DDS profiles of the target node: ``launch`` as ``redres launch`` gives its
     nodes; ``announce`` the same plus a participant announcement every
     :data:`ANNOUNCE_S` (instead of Fast DDS's 3 s): a candidate for the launch profile."""
-    from redres_tools.launcher import DDS_PROFILE_XML
+    from redres_cli.launcher import DDS_PROFILE_XML
 
     assert "</initialAnnouncements>" in DDS_PROFILE_XML
     announce = DDS_PROFILE_XML.replace(

@@ -38,7 +38,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--json", help="write the figures to this JSON file")
     args = parser.parse_args(argv)
 
-    from redres_tools.study import CONFIRMED, run_study
+    from redres_analysis.study import CONFIRMED, run_study
 
     tmp = None
     if args.keep:

@@ -112,6 +112,17 @@ if [ -n "$rebuild" ]; then
 fi
 
 if [ "$(cat "$VENV/.redres-pkg.sha256" 2>/dev/null)" != "$PKG_HASH" ]; then
+    # A redres package that left the workspace (renamed or merged) is uninstalled first,
+    # so that its console scripts and import hooks cannot shadow the new ones.
+    mapfile -t stale < <("$VENV/bin/python" -m pip --disable-pip-version-check list \
+        --format=freeze 2>/dev/null | sed -n 's/^\(redres[_-][A-Za-z_-]*\)[=@ ].*/\1/p' |
+        tr '-' '_' | while read -r d; do
+            [ -d "$ROOT/ros_ws/src/$d" ] || echo "$d"
+        done)
+    if [ "${#stale[@]}" -gt 0 ]; then
+        log "uninstalling packages no longer in ros_ws/src: ${stale[*]}"
+        vpip uninstall -q -y "${stale[@]}"
+    fi
     log "installing the redres packages editable: ${PKGS[*]}"
     t0=$SECONDS
     args=()
@@ -130,7 +141,7 @@ if [ "$(cat "$VENV/.redres-pkg.sha256" 2>/dev/null)" != "$PKG_HASH" ]; then
 fi
 
 # Cheap sanity check: every console script must be in .venv/bin.
-for exe in redres redres_traj redres_controller redres_sim; do
+for exe in redres redres_traj redres_controller redres_sim redres_recorder; do
     [ -x "$VENV/bin/$exe" ] || die "$VENV/bin/$exe missing after install (rerun with REDRES_VENV_REBUILD=1)"
 done
 

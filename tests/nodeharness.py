@@ -36,7 +36,7 @@ def dds_profile() -> Path:
     if _PROFILE is None:
         import tempfile
 
-        from redres_tools.launcher import DDS_PROFILE_XML
+        from redres_cli.launcher import DDS_PROFILE_XML
 
         fd, name = tempfile.mkstemp(prefix="redres-test-dds-", suffix=".xml")
         os.write(fd, DDS_PROFILE_XML.encode())

@@ -22,7 +22,7 @@ from collections.abc import Callable, Iterator, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
-from redres_tools.domains import lease_free_domain
+from redres_cli.domains import lease_free_domain
 
 REPO = Path(__file__).resolve().parents[1]
 BIN = Path(sys.executable).parent

@@ -1,6 +1,6 @@
-"""`redres analyze`, `compare`, `animate` and redres_tools.analysis, without a ROS graph.
+"""`redres analyze`, `compare`, `animate` and redres_analysis.analysis, without a ROS graph.
 
-Bags come from `redres_core.sim.run_headless` + `redres_tools.runbag.write_sim_bag` (or a
+Bags come from `redres_core.sim.run_headless` + `redres_bag.headless.write_sim_bag` (or a
 hand-made `bagio.BagWriter` bag for launch-like and broken cases), short scenarios.
 
 - whole-run metrics of a headless bag equal `redres sim --json` (1e-12), and equal the
@@ -37,11 +37,12 @@ from redres_core.model import robot_from_params
 from redres_core.params import load_scenario
 from redres_core.sim import Change, run_headless
 
-from redres_tools import bagio, cli
-from redres_tools.analysis import (analyze, metrics, segments, series_from_bag,
+from redres_bag import bagio
+from redres_cli import cli
+from redres_analysis.analysis import (analyze, metrics, segments, series_from_bag,
                                    series_from_run)
-from redres_tools.bagmetrics import summarize_bag
-from redres_tools.runbag import custom_data, write_sim_bag
+from redres_analysis.bagmetrics import summarize_bag
+from redres_bag.headless import custom_data, write_sim_bag
 
 REPO = Path(__file__).resolve().parents[1]
 LINEAR = REPO / "config" / "linear.yaml"
@@ -476,7 +477,7 @@ def test_missing_topic_is_not_also_listed_as_present(change_run: tuple[Path, obj
 
 def test_figure_titles_and_table_carry_the_outcome(tmp_path: Path) -> None:
     """A diverging run: DIVERGED with its reason in the header and the figure titles."""
-    from redres_tools.plots import run_title
+    from redres_analysis.plots import run_title
 
     bag = tmp_path / "div"
     rc, _ = _main(["sim", str(LINEAR), "-p", "tau_bound:=60", "-p", "duration:=1.0",

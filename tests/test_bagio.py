@@ -1,4 +1,4 @@
-"""Bag I/O (redres_tools.bagio): round trips, both readers, crash repair, errors, speed.
+"""Bag I/O (redres_bag.bagio): round trips, both readers, crash repair, errors, speed.
 
 Every expected value is computed here from the step index (closed-form functions below), not
 taken from the module's output; decoded values are compared exactly (float64 survives CDR).
@@ -25,11 +25,11 @@ import pytest
 import yaml
 
 try:  # the test venv installs the packages; fall back to the source tree
-    from redres_tools import bagio
+    from redres_bag import bagio
 except ImportError:  # pragma: no cover
     _SRC = Path(__file__).resolve().parents[1] / "ros_ws" / "src"
-    sys.path[:0] = [str(_SRC / "redres_tools"), str(_SRC / "redres_core")]
-    from redres_tools import bagio
+    sys.path[:0] = [str(_SRC / "redres_cli"), str(_SRC / "redres_core")]
+    from redres_bag import bagio
 
 from mcap.data_stream import ReadDataStream
 from mcap.reader import make_reader
@@ -802,7 +802,7 @@ CHILD = textwrap.dedent("""
     sys.path[:0] = {paths!r}
     sys.path.insert(0, {testdir!r})
     import test_bagio as tb
-    from redres_tools import bagio
+    from redres_bag import bagio
     from redres_core import topics as T
     w = bagio.BagWriter(Path({bag!r}), custom_data=tb.CUSTOM, chunk_size={chunk},
                         flush_interval_s=None)

@@ -1,6 +1,6 @@
 """The CLI's own promises (issue 8, part 5), end to end with real processes and pipes.
 
-- one exception root: every redres_tools error is a redres_core RedresError and `main`
+- one exception root: every redres_cli error is a redres_core RedresError and `main`
   ends it with the error's own exit code (:class:`redres_core.errors.ExitCode`), the table
   documented in the README's "Exit codes" section;
 - a reader that closes stdout early (`redres analyze BAG | head -n 1`, `redres sim ...
@@ -24,8 +24,8 @@ from pathlib import Path
 import pytest
 from redres_core.errors import ConfigError, ExitCode, RedresError
 
-from redres_tools import cli
-from redres_tools.errors import RedresToolsError
+from redres_cli import cli
+from redres_cli.errors import RedresToolsError
 
 REPO = Path(__file__).resolve().parents[1]
 LINEAR = REPO / "config" / "linear.yaml"
@@ -93,10 +93,10 @@ def bag(tmp_path_factory: pytest.TempPathFactory) -> Path:
 
 # --- one exception root, one exit-code table -----------------------------------------
 def test_tools_errors_are_redres_errors() -> None:
-    from redres_tools.bagio import BagFormatError
-    from redres_tools.cmd_paramcli import ParamCliError, ParamInputError
-    from redres_tools.launcher import LaunchError
-    from redres_tools.study import GridError
+    from redres_bag.bagio import BagFormatError
+    from redres_cli.cmd_paramcli import ParamCliError, ParamInputError
+    from redres_cli.launcher import LaunchError
+    from redres_analysis.study import GridError
 
     for cls in (RedresToolsError, BagFormatError, LaunchError, GridError, ParamCliError,
                 ParamInputError, cli.UsageError):
@@ -122,13 +122,13 @@ def _main_raising(monkeypatch: pytest.MonkeyPatch, exc: BaseException) -> int:
     (lambda: ConfigError("k: not a number", name="k"), ExitCode.USAGE),
     (lambda: RedresToolsError("bad --out"), ExitCode.USAGE),
     (lambda: cli.UsageError("bad --set-at"), ExitCode.USAGE),
-    (lambda: __import__("redres_tools.bagio", fromlist=["x"]).BagFormatError("b", "x"),
+    (lambda: __import__("redres_bag.bagio", fromlist=["x"]).BagFormatError("b", "x"),
      ExitCode.USAGE),
-    (lambda: __import__("redres_tools.launcher", fromlist=["x"]).LaunchError(
+    (lambda: __import__("redres_cli.launcher", fromlist=["x"]).LaunchError(
         "redres_sim died", int(ExitCode.FAILURE)), ExitCode.FAILURE),
-    (lambda: __import__("redres_tools.cmd_paramcli", fromlist=["x"]).ParamCliError(
+    (lambda: __import__("redres_cli.cmd_paramcli", fromlist=["x"]).ParamCliError(
         "no answer from /n/get_parameters"), ExitCode.FAILURE),
-    (lambda: __import__("redres_tools.launcher", fromlist=["x"]).LaunchError(
+    (lambda: __import__("redres_cli.launcher", fromlist=["x"]).LaunchError(
         "interrupted", int(ExitCode.INTERRUPTED)), ExitCode.INTERRUPTED),
     (lambda: KeyboardInterrupt(), ExitCode.INTERRUPTED),
 ])
@@ -157,7 +157,7 @@ def test_my_modules_define_no_exit_code_of_their_own() -> None:
 
     for name in ("cli", "cmd_paramcli", "cmd_repair", "cmd_play", "cmd_animate",
                  "cmd_study", "errors", "stdio"):
-        module = importlib.import_module(f"redres_tools.{name}")
+        module = importlib.import_module(f"redres_cli.{name}")
         for attr, value in vars(module).items():
             if attr.startswith("EXIT_"):
                 assert isinstance(value, ExitCode), (name, attr, value)

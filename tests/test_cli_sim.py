@@ -14,11 +14,11 @@ import pytest
 from redres_core import _kernels
 from redres_core import params as P
 from redres_core import sim
-from redres_tools import bagio
+from redres_bag import bagio
 
 ROOT = Path(__file__).resolve().parents[1]
 CONFIG = ROOT / "config"
-REDRES = [sys.executable, "-m", "redres_tools.cli"]
+REDRES = [sys.executable, "-m", "redres_cli.cli"]
 KEYS = ("max_abs_tau", "rms_tau", "max_task_error", "final_task_error", "max_abs_qdot",
         "max_cond", "diverged", "t_end", "steps", "wall_s", "rtf",
         # the verdict (redres_core.verdict.verdict_fields)
@@ -149,7 +149,7 @@ def test_the_bag_records_the_plant_facts(tmp_path: Path) -> None:
     """One final /diagnostics status of redres_sim carrying run_facts, as the plant's."""
     from redres_core.verdict import FACTS_KEY, RunFacts, judge
 
-    from redres_tools.bagverdict import verdict_of_bag
+    from redres_analysis.bagverdict import verdict_of_bag
 
     out = tmp_path / "bag"
     res = redres("sim", str(CONFIG / "linear.yaml"), "-p", "duration:=0.3", "--out",

@@ -25,13 +25,15 @@ import pytest
 REPO = Path(__file__).resolve().parents[1]
 SRC = REPO / 'ros_ws' / 'src'
 # The packages docs/design.md requires; the workspace may hold more (all are checked).
-REQUIRED = {'redres_core', 'redres_traj', 'redres_controller', 'redres_sim', 'redres_tools'}
+REQUIRED = {'redres_core', 'redres_bag', 'redres_analysis', 'redres_ros', 'redres_traj',
+            'redres_controller', 'redres_sim', 'redres_recorder', 'redres_cli'}
 PACKAGES = sorted(p.parent.name for p in SRC.glob('*/package.xml'))
 EXECUTABLES = {
     'redres_traj': ('redres_traj', 'redres_traj.traj_node'),
     'redres_controller': ('redres_controller', 'redres_controller.controller_node'),
     'redres_sim': ('redres_sim', 'redres_sim.sim_node'),
-    'redres_tools': ('redres', 'redres_tools.cli'),
+    'redres_recorder': ('redres_recorder', 'redres_recorder.recorder'),
+    'redres_cli': ('redres', 'redres_cli.cli'),
 }
 # Variables that would chain the build to another ROS/colcon workspace or Python.
 _FOREIGN_ENV = ('AMENT_PREFIX_PATH', 'COLCON_PREFIX_PATH', 'CMAKE_PREFIX_PATH', 'PYTHONPATH',

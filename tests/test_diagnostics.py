@@ -53,7 +53,7 @@ from redres_core.errors import ExitCode
 from redres_core.verdict import FACTS_KEY, RunFacts, judge
 from rosutil import BIN, REPO, Procs, domain, ros_env, wait_until
 
-from redres_tools import bagio
+from redres_bag import bagio
 
 SCENARIO = REPO / "config" / "linear.yaml"
 MS = 1_000_000
@@ -468,7 +468,7 @@ def _children(pid: int) -> dict[str, int]:
             for name in ("redres_traj", "redres_controller", "redres_sim"):
                 if any(w.endswith("/" + name) or w == name for w in words):
                     kids[name] = int(child)
-            if "redres_tools.recorder" in words:
+            if "redres_recorder.recorder" in words:
                 kids["recorder"] = int(child)
     return kids
 

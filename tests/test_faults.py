@@ -35,7 +35,7 @@ import rosutil
 from redres_core import topics as T
 from rosutil import BIN, PYTHON, REPO, Procs, wait_until
 
-from redres_tools import bagio
+from redres_bag import bagio
 
 SCENARIO = REPO / "config" / "linear.yaml"
 NODES = ("redres_traj", "redres_controller", "redres_sim")
@@ -74,7 +74,7 @@ def _children(pid: int) -> dict[str, int]:
             for name in NODES:
                 if any(w == name or w.endswith("/" + name) for w in words):
                     kids[name] = int(child)
-            if "redres_tools.recorder" in words:
+            if "redres_recorder.recorder" in words:
                 kids["recorder"] = int(child)
     return kids
 

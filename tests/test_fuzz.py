@@ -4,7 +4,7 @@
   choices, read-only and undeclared names, `use_sim_time`: each refused with its reason
   (exit 1), the node alive and its value unchanged; then a valid set is applied.
 - a fuzz test with hypothesis on a whole running lockstep graph: a launch run in-process
-  (:class:`redres_tools.launcher.Launch`, everything real: recorder, three node processes,
+  (:class:`redres_cli.launcher.Launch`, everything real: recorder, three node processes,
   the launcher's graph checks, stop sequence and count check), while a thread of the test
   process throws random parameter updates (every parameter type, NaN/inf, huge values,
   random and undeclared names, deletions; an accepted update is restored at once) through
@@ -431,8 +431,8 @@ class Fuzzer(threading.Thread):
 
 
 def _fuzz_launch_class():
-    from redres_tools.bagio import is_complete
-    from redres_tools.launcher import PUBLISHER_OF, Launch, LaunchError
+    from redres_bag.bagio import is_complete
+    from redres_cli.launcher import PUBLISHER_OF, Launch, LaunchError
 
     class FuzzLaunch(Launch):
         """A launch whose run is fuzzed; the count check adds the fuzzer's messages."""
@@ -492,7 +492,7 @@ def _fuzz_launch_class():
 
 
 def test_fuzz_running_graph(tmp_path):
-    from redres_tools.launcher import LaunchOptions
+    from redres_cli.launcher import LaunchOptions
 
     seed_value = int(os.environ.get("REDRES_FUZZ_SEED", random.randrange(2**32)))
     FuzzLaunch = _fuzz_launch_class()
@@ -506,7 +506,7 @@ def test_fuzz_running_graph(tmp_path):
     err = open(tmp_path / "launch.err", "w")
     launch = FuzzLaunch(opts, err=err)
     launch.fuzz_seed = seed_value
-    from redres_tools.launcher import LaunchError
+    from redres_cli.launcher import LaunchError
     try:
         result = launch.run()
     except LaunchError as exc:
@@ -534,7 +534,7 @@ def test_fuzz_running_graph(tmp_path):
     # and every torque of the run, in the bag (the count check proved it holds them all)
     from rosbags.highlevel import AnyReader
 
-    from redres_tools.bagio import decode_cdr
+    from redres_bag.bagio import decode_cdr
     own = dict(fz.own_torques_sent)
     controller_torques = 0
     with AnyReader([bag]) as reader:

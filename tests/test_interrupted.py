@@ -29,9 +29,10 @@ from redres_core.params import load_scenario
 from redres_core.verdict import FACTS_KEY, RunFacts
 from rosutil import BIN, REPO, Procs, ros_env, wait_until
 
-from redres_tools import bagio, cli
-from redres_tools.analysis import series_from_bag
-from redres_tools.runbag import custom_data
+from redres_bag import bagio
+from redres_cli import cli
+from redres_analysis.analysis import series_from_bag
+from redres_bag.headless import custom_data
 
 LINEAR = REPO / "config" / "linear.yaml"
 STOP_AT_NS = 250_000_000          # the headless "SIGINT" lands when this step is sampled

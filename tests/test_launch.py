@@ -28,7 +28,7 @@ import rosutil
 from redres_core import topics as T
 from rosutil import BIN, REPO, Procs, domain, ros_env, wait_until
 
-from redres_tools import bagio
+from redres_bag import bagio
 
 SCENARIO = REPO / "config" / "linear.yaml"
 
@@ -326,7 +326,7 @@ def test_progress_line_and_when_it_is_shown(monkeypatch):
     import argparse
     import io
 
-    from redres_tools import cmd_launch, launcher
+    from redres_cli import cmd_launch, launcher
 
     p = launcher._Progress(io.StringIO(), 0.001, 5000)
     assert "waiting for the plant's first report" in p.line(0.0)

@@ -325,7 +325,7 @@ def test_watchdog_ends_a_step_that_does_not_return(code, want, tail):
     ends the process with one line naming it."""
     prog = textwrap.dedent(f"""
         import time
-        from redres_tools.cmd_paramcli import _Watchdog
+        from redres_cli.cmd_paramcli import _Watchdog
         w = _Watchdog()
         w.code = {code!r}
         w.step("the answer of /redres_x/get_parameters", 0.2)

@@ -21,8 +21,8 @@ import pytest
 
 from redres_core.params import load_scenario
 from redres_core.sim import run_headless
-from redres_tools.domains import try_lease
-from redres_tools.runbag import write_sim_bag
+from redres_cli.domains import try_lease
+from redres_bag.headless import write_sim_bag
 
 REPO = Path(__file__).resolve().parents[1]
 BIN = Path(sys.executable).parent
@@ -208,7 +208,7 @@ def test_play_rate_and_loop_until_sigint(short_bag, tmp_path):
 
 
 def test_play_bad_bag_is_a_one_line_error(tmp_path, capsys):
-    from redres_tools.cli import main
+    from redres_cli.cli import main
 
     assert main(["play", str(tmp_path / "nope")]) == 2
     err = capsys.readouterr().err
@@ -221,7 +221,7 @@ def test_play_bad_bag_is_a_one_line_error(tmp_path, capsys):
 
 
 def test_schedule_and_synthesized_clock(short_bag):
-    from redres_tools.cmd_play import (CLOCK_TOPIC, load_messages, wall_offsets,
+    from redres_cli.cmd_play import (CLOCK_TOPIC, load_messages, wall_offsets,
                                        with_synthesized_clock)
 
     run, bag = short_bag
@@ -242,8 +242,8 @@ def test_schedule_and_synthesized_clock(short_bag):
 
 
 def test_clock_cdr_decodes():
-    from redres_tools.bagio import decode_cdr
-    from redres_tools.cmd_play import CLOCK_TYPE, clock_cdr
+    from redres_bag.bagio import decode_cdr
+    from redres_cli.cmd_play import CLOCK_TYPE, clock_cdr
 
     msg = decode_cdr(clock_cdr(1_234_567_890), CLOCK_TYPE)
     assert msg.clock.sec == 1 and msg.clock.nanosec == 234_567_890
@@ -252,8 +252,8 @@ def test_clock_cdr_decodes():
 def test_qos_from_recorded_profile():
     from rclpy.qos import DurabilityPolicy, HistoryPolicy, ReliabilityPolicy
 
-    from redres_tools.bagio import REDRES_QOS_PROFILES, qos_profiles_yaml
-    from redres_tools.cmd_play import qos_from_yaml
+    from redres_bag.bagio import REDRES_QOS_PROFILES, qos_profiles_yaml
+    from redres_cli.cmd_play import qos_from_yaml
 
     q = qos_from_yaml(REDRES_QOS_PROFILES)
     assert q.history == HistoryPolicy.KEEP_ALL

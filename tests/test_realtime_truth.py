@@ -35,7 +35,7 @@ from redres_core.errors import ExitCode
 from redres_core.verdict import judge
 from rosutil import BIN, REPO, Procs, ros_env, wait_until
 
-from redres_tools import bagio
+from redres_bag import bagio
 
 SCENARIO = REPO / "config" / "linear.yaml"
 DT, WATCHDOG, DURATION = 1e-4, 1e-4, 0.2
@@ -97,7 +97,7 @@ def test_plant_records_true_facts_in_the_bag(impossible: dict[str, Any]) -> None
 
 
 def test_launch_exits_untrue_with_the_reason(impossible: dict[str, Any]) -> None:
-    """Needs the launcher's verdict from the plant's facts (redres_tools)."""
+    """Needs the launcher's verdict from the plant's facts (redres_cli)."""
     data = impossible["data"]
     held = held_rows(data.joint_states)
     want = f"could not keep real time: {100 * held.sum() / STEPS:.0f} % of steps held"

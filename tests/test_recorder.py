@@ -1,4 +1,4 @@
-"""The recorder (`python -m redres_tools.recorder`) with real processes on its own
+"""The recorder (`python -m redres_recorder.recorder`) with real processes on its own
 ROS_DOMAIN_ID: a tiny publisher plays a few steps of the topic contract, the bag opens
 with bagio.read_bag, rosbags' AnyReader and mcap, log time = the message stamp, and the
 bag survives SIGINT (complete), expected counts (waits for them) and SIGKILL (repairable
@@ -17,8 +17,8 @@ import pytest
 from redres_core import topics as T
 from rosutil import PYTHON, Procs, domain, python_child, ros_env, wait_until
 
-from redres_tools import bagio
-from redres_tools.recorder import stamp_ns
+from redres_bag import bagio
+from redres_recorder.recorder import stamp_ns
 
 N = 200
 
@@ -104,7 +104,7 @@ def test_stamp_is_first_in_every_contract_type():
     type the recorder records (header.stamp, Clock.clock, ParameterEvent.stamp)."""
     from rclpy.serialization import serialize_message
 
-    from redres_tools.recorder import message_class
+    from redres_recorder.recorder import message_class
 
     for topic, msgtype in T.TOPIC_TYPES.items():
         msg = message_class(msgtype)()
@@ -127,7 +127,7 @@ def _start_recorder(procs: Procs, env: dict[str, str], tmp, name: str = "rec",
     custom = tmp / "custom.json"
     custom.write_text(json.dumps({T.META_SCENARIO: "tiny", T.META_SOURCE: "test"}))
     ready = tmp / f"{name}.ready"
-    args = [PYTHON, "-m", "redres_tools.recorder", "--out", str(bag), "--custom-data-file",
+    args = [PYTHON, "-m", "redres_recorder.recorder", "--out", str(bag), "--custom-data-file",
             str(custom), "--ready-file", str(ready), "--counts-file", str(tmp / f"{name}.counts")]
     if expected:
         args += ["--expected-file", str(tmp / f"{name}.expected")]
@@ -254,7 +254,7 @@ def test_recorder_in_process(tmp_path):
 
     from rclpy.executors import SingleThreadedExecutor
 
-    from redres_tools.recorder import Recorder
+    from redres_recorder.recorder import Recorder
 
     with domain() as dom:
         ctx = rclpy.Context()
@@ -342,7 +342,7 @@ def test_identity_and_start_on_clock_in_process(tmp_path):
     from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
     from rosgraph_msgs.msg import Clock
 
-    from redres_tools.recorder import Recorder, gid_pid16
+    from redres_recorder.recorder import Recorder, gid_pid16
 
     members = tmp_path / "members.json"
     members.write_text(json.dumps({"nodes": {"inproc_member": os.getpid()}}))

@@ -28,7 +28,7 @@ from redres_core import topics as T
 from redres_core.errors import ExitCode
 from rosutil import BIN, PYTHON, REPO, Procs, domain, ros_env, wait_until
 
-from redres_tools import bagio
+from redres_bag import bagio
 
 pytestmark = pytest.mark.skipif(not rosutil.have_node_executables(),
                                 reason="node executables not installed yet")

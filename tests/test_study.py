@@ -20,8 +20,8 @@ import numpy as np
 import pytest
 import yaml
 
-from redres_tools import study as S
-from redres_tools.cli import main
+from redres_analysis import study as S
+from redres_cli.cli import main
 
 REPO = Path(__file__).resolve().parents[1]
 CONFIG = REPO / "config"

@@ -10,8 +10,34 @@ from __future__ import annotations
 from enum import IntEnum
 
 
+class ExitCode(IntEnum):
+    """The one exit-code table of every redres command and node (README, docs/design.md).
+
+    ``OK`` the command did what was asked and the run's verdict is ``ok``; ``FAILURE`` a
+    tool or the graph failed (a node died, a timeout, a service that did not answer, a bag
+    that does not hold what was published, I/O); ``USAGE`` bad input (scenario, parameter,
+    bag, command line), nothing written; ``DIVERGED`` the run diverged; ``UNTRUE`` the run
+    ended but its result does not hold (behind real time, off the path, foreign data: see
+    :mod:`redres_core.verdict`); ``INTERRUPTED`` SIGINT/SIGTERM (128 + SIGINT, as shells do).
+    """
+
+    OK = 0
+    FAILURE = 1
+    USAGE = 2
+    DIVERGED = 3
+    UNTRUE = 4
+    INTERRUPTED = 130
+
+
 class RedresError(Exception):
-    """Root of every redres_core error."""
+    """Root of every error raised on purpose by redres (core, bag, analysis, nodes, CLI).
+
+    Attributes:
+        exit_code: the exit code of the command this error ends (bad input unless the
+            class or the instance says otherwise).
+    """
+
+    exit_code: int = ExitCode.USAGE
 
 
 class ConfigError(RedresError):
@@ -33,21 +59,3 @@ class ModelError(RedresError):
 class LawError(RedresError):
     """The control law cannot be evaluated (e.g. a non-finite input state)."""
 
-
-class ExitCode(IntEnum):
-    """The one exit-code table of every redres command and node (README, docs/design.md).
-
-    ``OK`` the command did what was asked and the run's verdict is ``ok``; ``FAILURE`` a
-    tool or the graph failed (a node died, a timeout, a service that did not answer, a bag
-    that does not hold what was published, I/O); ``USAGE`` bad input (scenario, parameter,
-    bag, command line), nothing written; ``DIVERGED`` the run diverged; ``UNTRUE`` the run
-    ended but its result does not hold (behind real time, off the path, foreign data: see
-    :mod:`redres_core.verdict`); ``INTERRUPTED`` SIGINT/SIGTERM (128 + SIGINT, as shells do).
-    """
-
-    OK = 0
-    FAILURE = 1
-    USAGE = 2
-    DIVERGED = 3
-    UNTRUE = 4
-    INTERRUPTED = 130

@@ -1,0 +1,386 @@
+"""``redres play BAG [--rate R] [--loop]``: republish a bag's messages with their timing.
+
+Every message of the bag goes out on its topic, as recorded (the raw CDR bytes, no
+decoding: ``Publisher.publish(bytes)``), at the wall time its log time calls for: log times
+are simulated nanoseconds (docs/design.md), message i is sent ``(t_i - t_0) / rate``
+seconds after the start. ``/clock`` goes along: the bag's own ``/clock`` messages if it has
+them (every redres bag does), else one ``rosgraph_msgs/Clock`` synthesized at each distinct
+log time, sent before the messages of that time. So a live viewer with ``use_sim_time``
+sees the run again, at its original simulated times.
+
+QoS: each topic is offered with the profile recorded for it in the bag (rosbag2's
+``offered_qos_profiles``); a topic without one gets the redres step-topic profile
+(reliable, KEEP_ALL, transient-local; ``redres_ros.common.RELIABLE_ALL``). A
+transient-local, KEEP_ALL writer keeps everything it sent: a late transient-local reader
+gets the history, a volatile viewer sees live data. With ``--loop`` that history grows by
+one bag per pass.
+
+No executor is spun: publishing needs none, so the EventsExecutor pitfall
+(docs/notes/ros-transport.md, pitfall 1) does not arise. Pacing is ``time.sleep`` in
+slices of at most 50 ms, so SIGINT/SIGTERM stop playback within one slice (exit 0).
+``ROS_AUTOMATIC_DISCOVERY_RANGE`` defaults to ``LOCALHOST``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import math
+import os
+import signal
+import sys
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+from redres_core.errors import ExitCode
+
+from redres_cli.cli import register
+from redres_cli.errors import RedresToolsError
+
+CLOCK_TOPIC = "/clock"
+CLOCK_TYPE = "rosgraph_msgs/msg/Clock"
+SLICE_S = 0.05
+#: how long to wait at the end for reliable readers to acknowledge everything [s].
+ACK_TIMEOUT_S = 2.0
+
+
+@dataclass
+class BagMessages:
+    """A bag's messages in playback order.
+
+    Attributes:
+        path: the bag directory.
+        topics: topic -> (type name, offered QoS YAML or "").
+        messages: ``(log_time_ns, topic, cdr_bytes)``, sorted by log time (file order for
+            equal times).
+        clock_synthesized: the bag had no ``/clock``; one per distinct log time was added.
+    """
+
+    path: Path
+    topics: dict[str, tuple[str, str]]
+    messages: list[tuple[int, str, bytes]]
+    clock_synthesized: bool = False
+
+    @property
+    def start_ns(self) -> int:
+        return self.messages[0][0] if self.messages else 0
+
+    @property
+    def end_ns(self) -> int:
+        return self.messages[-1][0] if self.messages else 0
+
+    def counts(self) -> dict[str, int]:
+        """topic -> number of messages."""
+        out: dict[str, int] = {}
+        for _, topic, _ in self.messages:
+            out[topic] = out.get(topic, 0) + 1
+        return out
+
+
+def clock_cdr(stamp_ns: int) -> bytes:
+    """The CDR bytes of a ``rosgraph_msgs/Clock`` at ``stamp_ns`` (via rosbags, no ROS)."""
+    from redres_bag import bagio
+
+    store = bagio.typestore()
+    return bytes(store.serialize_cdr(bagio.clock(int(stamp_ns)), CLOCK_TYPE))
+
+
+def load_messages(path: str | Path) -> BagMessages:
+    """Read every message of a bag (directory or its .mcap file), undecoded.
+
+    Raises:
+        redres_bag.bagio.BagFormatError: not a bag, incomplete (run ``redres bag
+            repair``), or not readable; one line naming the bag.
+    """
+    from mcap.reader import make_reader
+
+    from redres_bag import bagio
+
+    p = Path(path)
+    bag = p.parent if p.is_file() and p.suffix == ".mcap" else p
+    if not bag.exists():
+        raise bagio.BagFormatError(bag, "does not exist")
+    if not bag.is_dir():
+        raise bagio.BagFormatError(bag, "not a bag directory")
+    if not bagio.is_complete(bag):
+        raise bagio.BagFormatError(bag, "not a complete bag (no valid metadata.yaml and "
+                                        f"closed MCAP file); try 'redres bag repair {bag}'")
+    files = sorted(bag.glob("*.mcap"))
+    if not files:
+        raise bagio.BagFormatError(bag, "no .mcap file")
+    topics: dict[str, tuple[str, str]] = {}
+    raw: list[tuple[int, int, str, bytes]] = []
+    seq = 0
+    try:
+        for file in files:
+            with open(file, "rb") as fh:
+                reader = make_reader(fh)
+                for schema, channel, message in reader.iter_messages(log_time_order=False):
+                    if channel.topic not in topics:
+                        msgtype = schema.name if schema is not None else ""
+                        topics[channel.topic] = (
+                            msgtype, channel.metadata.get("offered_qos_profiles", ""))
+                    raw.append((int(message.log_time), seq, channel.topic,
+                                bytes(message.data)))
+                    seq += 1
+    except Exception as err:  # mcap raises assorted errors on corrupt files
+        raise bagio.BagFormatError(bag, f"cannot read {file.name}: "
+                                        f"{type(err).__name__}: {err}") from err
+    raw.sort(key=lambda m: (m[0], m[1]))
+    messages = [(t, topic, data) for t, _, topic, data in raw]
+    out = BagMessages(bag, topics, messages)
+    if messages and CLOCK_TOPIC not in topics:
+        out.messages = with_synthesized_clock(messages)
+        out.topics[CLOCK_TOPIC] = (CLOCK_TYPE, "")
+        out.clock_synthesized = True
+    return out
+
+
+def with_synthesized_clock(messages: Sequence[tuple[int, str, bytes]],
+                           make: Callable[[int], bytes] = clock_cdr
+                           ) -> list[tuple[int, str, bytes]]:
+    """``messages`` with a ``/clock`` message before the first message of each log time."""
+    out: list[tuple[int, str, bytes]] = []
+    last: int | None = None
+    for t, topic, data in messages:
+        if t != last:
+            out.append((t, CLOCK_TOPIC, make(t)))
+            last = t
+        out.append((t, topic, data))
+    return out
+
+
+def wall_offsets(log_ns: Sequence[int], rate: float) -> list[float]:
+    """Wall-clock offset [s] from the start of playback of each log time (ns)."""
+    if not log_ns:
+        return []
+    t0 = log_ns[0]
+    return [(t - t0) * 1e-9 / rate for t in log_ns]
+
+
+def qos_from_yaml(text: str) -> Any:
+    """The rclpy ``QoSProfile`` of a recorded ``offered_qos_profiles`` YAML (first profile),
+    or the redres step-topic profile if there is none or it cannot be read."""
+    from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+
+    default = QoSProfile(history=HistoryPolicy.KEEP_ALL, depth=1,
+                         reliability=ReliabilityPolicy.RELIABLE,
+                         durability=DurabilityPolicy.TRANSIENT_LOCAL)
+    try:
+        profiles = yaml.safe_load(text) if text.strip() else None
+    except yaml.YAMLError:
+        return default
+    if isinstance(profiles, dict):
+        profiles = [profiles]
+    if not isinstance(profiles, list) or not profiles or not isinstance(profiles[0], dict):
+        return default
+    prof = profiles[0]
+
+    def pick(value: Any, enum: Any, fallback: Any) -> Any:
+        if isinstance(value, int) and not isinstance(value, bool):
+            try:
+                return enum(value)
+            except ValueError:
+                return fallback
+        if isinstance(value, str):
+            member = getattr(enum, value.upper(), None)
+            if member is not None and member.name not in ("SYSTEM_DEFAULT", "UNKNOWN"):
+                return member
+        return fallback
+
+    history = pick(prof.get("history"), HistoryPolicy, HistoryPolicy.KEEP_ALL)
+    reliability = pick(prof.get("reliability"), ReliabilityPolicy, ReliabilityPolicy.RELIABLE)
+    durability = pick(prof.get("durability"), DurabilityPolicy,
+                      DurabilityPolicy.TRANSIENT_LOCAL)
+    if history in (HistoryPolicy.SYSTEM_DEFAULT, HistoryPolicy.UNKNOWN):
+        history = HistoryPolicy.KEEP_ALL
+    if reliability in (ReliabilityPolicy.SYSTEM_DEFAULT, ReliabilityPolicy.UNKNOWN):
+        reliability = ReliabilityPolicy.RELIABLE
+    if durability in (DurabilityPolicy.SYSTEM_DEFAULT, DurabilityPolicy.UNKNOWN):
+        durability = DurabilityPolicy.TRANSIENT_LOCAL
+    depth = prof.get("depth", 0)
+    depth = int(depth) if isinstance(depth, int) and depth > 0 else 1
+    if history is HistoryPolicy.KEEP_LAST and depth < 1:
+        depth = 10
+    return QoSProfile(history=history, depth=depth, reliability=reliability,
+                      durability=durability)
+
+
+def message_class(msgtype: str) -> Any:
+    """The rclpy message class of ``pkg/msg/Name``.
+
+    Raises:
+        RedresToolsError: the type's Python package is not installed.
+    """
+    parts = msgtype.split("/")
+    if len(parts) != 3 or parts[1] != "msg":
+        raise RedresToolsError(f"cannot publish messages of type '{msgtype}' "
+                               "(expected pkg/msg/Name)")
+    try:
+        return getattr(importlib.import_module(f"{parts[0]}.msg"), parts[2])
+    except (ImportError, AttributeError) as err:
+        raise RedresToolsError(f"message type '{msgtype}' is not available in this "
+                               f"Python ({err})") from err
+
+
+@dataclass
+class PlayStats:
+    """What :func:`play` did."""
+
+    passes: int = 0
+    published: dict[str, int] = field(default_factory=dict)
+    wall_s: float = 0.0
+    sim_s: float = 0.0
+    stopped: bool = False
+    waited_s: float = 0.0
+    subscribers_seen: bool = False
+
+
+class _Stop:
+    def __init__(self) -> None:
+        self.flag = False
+
+    def __call__(self, *_: Any) -> None:
+        self.flag = True
+
+
+def play(bag: BagMessages, *, rate: float = 1.0, loop: bool = False,
+         wait_subscribers: float = 2.0, node_name: str = "redres_play",
+         stop: _Stop | None = None, log: Callable[[str], None] | None = None) -> PlayStats:
+    """Publish the bag's messages at their (scaled) log times; see the module docstring.
+
+    Args:
+        bag: from :func:`load_messages`.
+        rate: playback speed factor (2 = twice as fast).
+        loop: start again after the last message until stopped.
+        wait_subscribers: wait up to this long [s] for any subscriber before starting.
+        stop: set its ``flag`` to stop (the signal handlers do).
+    """
+    import rclpy
+    from rclpy.context import Context
+    from rclpy.duration import Duration
+    from rclpy.node import Node
+    from rclpy.signals import SignalHandlerOptions
+
+    os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+    stop = stop if stop is not None else _Stop()
+    stats = PlayStats()
+    ctx = Context()
+    rclpy.init(args=[], context=ctx, signal_handler_options=SignalHandlerOptions.NO)
+    node = None
+    try:
+        node = Node(node_name, context=ctx, start_parameter_services=False)
+        pubs = {topic: node.create_publisher(message_class(msgtype), topic,
+                                             qos_from_yaml(qos))
+                for topic, (msgtype, qos) in bag.topics.items()}
+        start = time.monotonic()
+        while (wait_subscribers > 0 and not stop.flag
+               and time.monotonic() - start < wait_subscribers):
+            if any(p.get_subscription_count() > 0 for p in pubs.values()):
+                stats.subscribers_seen = True
+                time.sleep(0.2)        # matched is not yet delivered: a short grace
+                break
+            time.sleep(0.02)
+        stats.waited_s = time.monotonic() - start
+        offsets = wall_offsets([m[0] for m in bag.messages], rate)
+        t_play = time.monotonic()
+        while not stop.flag and bag.messages:
+            t0 = time.monotonic()
+            for (t_ns, topic, data), off in zip(bag.messages, offsets):
+                target = t0 + off
+                while not stop.flag:
+                    left = target - time.monotonic()
+                    if left <= 0:
+                        break
+                    time.sleep(min(left, SLICE_S))
+                if stop.flag:
+                    break
+                pubs[topic].publish(data)
+                stats.published[topic] = stats.published.get(topic, 0) + 1
+            else:
+                stats.passes += 1
+                if not loop:
+                    break
+                # one nominal step between passes, so the clock does not repeat instantly
+                gap = (offsets[-1] / max(len(set(m[0] for m in bag.messages)) - 1, 1)
+                       if len(offsets) > 1 else 0.0)
+                time.sleep(min(gap, 1.0))
+                continue
+            break
+        stats.wall_s = time.monotonic() - t_play
+        stats.sim_s = (bag.end_ns - bag.start_ns) * 1e-9
+        stats.stopped = stop.flag
+        for pub in pubs.values():
+            try:
+                pub.wait_for_all_acked(Duration(seconds=ACK_TIMEOUT_S))
+            except Exception:  # noqa: BLE001 - best effort at shutdown
+                pass
+    finally:
+        if node is not None:
+            node.destroy_node()
+        if ctx.ok():
+            rclpy.shutdown(context=ctx)
+    return stats
+
+
+def cmd_play(args: argparse.Namespace) -> int:
+    """Run ``redres play``."""
+    if not (math.isfinite(args.rate) and args.rate > 0):
+        raise RedresToolsError(f"--rate must be a positive number, got {args.rate}")
+    if not (math.isfinite(args.wait_subscribers) and args.wait_subscribers >= 0):
+        raise RedresToolsError("--wait-subscribers must be >= 0")
+    bag = load_messages(args.bag)
+    if not bag.messages:
+        raise RedresToolsError(f"{bag.path}: the bag holds no messages")
+    for msgtype, _ in bag.topics.values():
+        message_class(msgtype)           # fail before any ROS set-up
+    counts = bag.counts()
+    print(f"redres play: {bag.path} ({sum(counts.values())} messages on {len(counts)} "
+          f"topics, {(bag.end_ns - bag.start_ns) * 1e-9:.3f} s of simulated time"
+          f"{', /clock synthesized' if bag.clock_synthesized else ''}) at rate "
+          f"{args.rate:g}{', looping' if args.loop else ''}", file=sys.stderr)
+    stop = _Stop()
+    old = {sig: signal.signal(sig, stop) for sig in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        stats = play(bag, rate=args.rate, loop=args.loop,
+                     wait_subscribers=args.wait_subscribers, stop=stop)
+    finally:
+        for sig, handler in old.items():
+            signal.signal(sig, handler)
+    total = sum(stats.published.values())
+    print(f"redres play: published {total} messages in {stats.passes} pass(es), "
+          f"{stats.wall_s:.3f} s wall{' (stopped)' if stats.stopped else ''}",
+          file=sys.stderr)
+    if args.json:
+        import json
+
+        print(json.dumps({"bag": str(bag.path), "published": stats.published,
+                          "passes": stats.passes, "wall_s": stats.wall_s,
+                          "sim_s": stats.sim_s, "rate": args.rate,
+                          "stopped": stats.stopped,
+                          "clock_synthesized": bag.clock_synthesized}))
+    return ExitCode.OK
+
+
+@register
+def add(sub: Any) -> None:
+    """Add ``redres play``."""
+    p = sub.add_parser("play", help="republish a bag on its topics with its timing",
+                       description="Publish every message of a bag on its topic, raw, at "
+                       "the pace of its log times (simulated time), with /clock, so that "
+                       "a live viewer sees the run again.")
+    p.add_argument("bag", help="bag folder (or its .mcap file)")
+    p.add_argument("--rate", "-r", type=float, default=1.0,
+                   help="speed factor (default 1; 2 = twice as fast)")
+    p.add_argument("--loop", "-l", action="store_true",
+                   help="start over after the last message, until Ctrl-C")
+    p.add_argument("--wait-subscribers", type=float, default=2.0, metavar="S",
+                   help="wait up to S seconds for a subscriber before starting (default 2)")
+    p.add_argument("--json", action="store_true",
+                   help="print one JSON object with the counts at the end")
+    p.set_defaults(func=cmd_play)

@@ -1,0 +1,60 @@
+"""``redres study [--grid config/study.yaml] [--out DIR] [--jobs N] [--ros]``.
+
+Runs the seed's whole study (see :mod:`redres_analysis.study`): every run of the grid kept as
+a bag under ``<out>/bags``, ``metrics.csv``/``metrics.json``/``claims.json``, the report
+``report.md`` (figures linked) and ``report.html`` (self-contained). Prints one line per
+claim with its verdict. Exit codes: 0 done (whatever the verdicts), 1 some run or figure
+failed (the report is still written and lists them), 2 bad input (grid, parameters, out).
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+from typing import Any
+
+from redres_core.errors import ExitCode
+
+from redres_cli.cli import register
+
+
+def cmd_study(args: argparse.Namespace) -> int:
+    """Run ``redres study``."""
+    from redres_cli.errors import RedresToolsError
+    from redres_analysis.study import default_grid_path, parse_set, run_study, summary_lines
+
+    if args.jobs is not None and args.jobs < 1:
+        raise RedresToolsError(f"--jobs must be >= 1, got {args.jobs}")
+    grid = Path(args.grid) if args.grid else default_grid_path()
+    result = run_study(grid, Path(args.out) if args.out else None, jobs=args.jobs,
+                       ros=args.ros, extra_set=parse_set(args.set),
+                       progress=not args.quiet)
+    for line in summary_lines(result):
+        print(line)
+    for err in result.errors:
+        print(f"redres study: error: {err}", file=sys.stderr)
+    return ExitCode.FAILURE if result.errors else ExitCode.OK
+
+
+@register
+def add(sub: Any) -> None:
+    """Add ``redres study``."""
+    p = sub.add_parser(
+        "study", help="run the seed's whole study (grid of runs, claims, report)",
+        description="Run every scenario x parameter combination of a grid file (default "
+        "config/study.yaml: 3 paths x gravity x damping x 6 values of k, plus the literal "
+        "J# at k = 20), keep each run as a bag, and write the metrics, a verdict on each "
+        "of the seed's claims and a report (Markdown + self-contained HTML).")
+    p.add_argument("--grid", help="grid file (default config/study.yaml)")
+    p.add_argument("--out", help="output folder to create (default studies/<time>)")
+    p.add_argument("--jobs", "-j", type=int, default=None, metavar="N",
+                   help="parallel headless runs (default: number of CPUs)")
+    p.add_argument("--ros", action="store_true",
+                   help="run each run through 'redres launch' (the ROS graph), one after "
+                   "the other, instead of headless")
+    p.add_argument("--set", action="append", default=[], metavar="NAME:=VALUE",
+                   help="set a parameter for every run (repeatable), e.g. "
+                   "--set duration:=2.0")
+    p.add_argument("--quiet", "-q", action="store_true", help="no progress line")
+    p.set_defaults(func=cmd_study)
