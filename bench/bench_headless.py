@@ -19,6 +19,7 @@ from pathlib import Path
 
 import numpy as np
 import pinocchio as pin
+
 from redres_core import params as P
 from redres_core.integrator import rk4_step
 from redres_core.law import Controller
@@ -86,7 +87,7 @@ def main() -> None:
     t0 = time.perf_counter()
     tau = out.tau
     for _ in range(n):
-        plant.step_free(tau)
+        plant.step(tau)
     t_plant = (time.perf_counter() - t0) / n
     t0 = time.perf_counter()
     for i in range(n):

@@ -60,7 +60,7 @@ import statistics
 import subprocess
 import sys
 import time
-from typing import Any, Dict, List, Optional
+from typing import Any
 
 PING_TOPIC = '/redres_bench/ping'
 PONG_TOPIC = '/redres_bench/pong'
@@ -70,7 +70,7 @@ EXECUTORS = ('events', 'single')
 # --------------------------------------------------------------------------- parent side
 
 
-def _child_env(domain_id: int) -> Dict[str, str]:
+def _child_env(domain_id: int) -> dict[str, str]:
     env = dict(os.environ)
     env['ROS_DOMAIN_ID'] = str(int(domain_id))
     env['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
@@ -78,14 +78,14 @@ def _child_env(domain_id: int) -> Dict[str, str]:
     return env
 
 
-def _spawn(role: str, cfg: Dict[str, Any], domain_id: int) -> subprocess.Popen:
+def _spawn(role: str, cfg: dict[str, Any], domain_id: int) -> subprocess.Popen:
     return subprocess.Popen(
         [sys.executable, os.path.abspath(__file__), '--child', role, json.dumps(cfg)],
         env=_child_env(domain_id), stdout=subprocess.PIPE, stderr=subprocess.PIPE,
         stdin=subprocess.DEVNULL, text=True)
 
 
-def _stop(procs: List[subprocess.Popen], grace: float = 3.0) -> None:
+def _stop(procs: list[subprocess.Popen], grace: float = 3.0) -> None:
     """SIGTERM (rclpy shuts the context down, the child prints its stats), then SIGKILL."""
     for p in procs:
         if p.poll() is None:
@@ -99,7 +99,7 @@ def _stop(procs: List[subprocess.Popen], grace: float = 3.0) -> None:
             p.wait()
 
 
-def _last_json(text: str) -> Optional[Dict[str, Any]]:
+def _last_json(text: str) -> dict[str, Any] | None:
     for line in reversed(text.splitlines()):
         line = line.strip()
         if line.startswith('{'):
@@ -113,7 +113,7 @@ def _last_json(text: str) -> Optional[Dict[str, Any]]:
 AFFINITIES = ('free', 'same', 'split')
 
 
-def _cpu_for(affinity: str, index: int) -> Optional[int]:
+def _cpu_for(affinity: str, index: int) -> int | None:
     """'free': OS decides; 'same': every process on CPU 0; 'split': alternate CPUs 0/1."""
     if affinity == 'free':
         return None
@@ -124,11 +124,11 @@ def _cpu_for(affinity: str, index: int) -> Optional[int]:
     raise ValueError(f'affinity must be one of {AFFINITIES}, got {affinity!r}')
 
 
-def _run_group(main_role: str, main_cfg: Dict[str, Any],
-               helpers: List[tuple], domain_id: int, timeout: float,
-               affinity: str = 'free') -> Dict[str, Any]:
+def _run_group(main_role: str, main_cfg: dict[str, Any],
+               helpers: list[tuple], domain_id: int, timeout: float,
+               affinity: str = 'free') -> dict[str, Any]:
     """Start helpers, then the main child; wait for main; stop helpers; gather JSON."""
-    procs: List[subprocess.Popen] = []
+    procs: list[subprocess.Popen] = []
     try:
         for k, (role, cfg) in enumerate(helpers):
             procs.append(_spawn(role, dict(cfg, cpu=_cpu_for(affinity, k + 1)), domain_id))
@@ -136,10 +136,11 @@ def _run_group(main_role: str, main_cfg: Dict[str, Any],
         procs.append(main)
         try:
             out, err = main.communicate(timeout=timeout)
-        except subprocess.TimeoutExpired:
+        except subprocess.TimeoutExpired as exc:
             main.kill()
             out, err = main.communicate()
-            raise RuntimeError(f'{main_role} timed out after {timeout} s; stderr:\n{err[-2000:]}')
+            raise RuntimeError(f'{main_role} timed out after {timeout} s; stderr:\n'
+                               f'{err[-2000:]}') from exc
         res = _last_json(out)
         if res is None:
             raise RuntimeError(f'{main_role} gave no result (rc={main.returncode}); '
@@ -158,7 +159,7 @@ def _run_group(main_role: str, main_cfg: Dict[str, Any],
 def pingpong(executor: str = 'events', n: int = 3000, domain_id: int = 160, *,
              history: str = 'keep_all', depth: int = 10, listener: bool = False,
              max_seconds: float = 3.0, warmup: int = 200,
-             affinity: str = 'free') -> Dict[str, Any]:
+             affinity: str = 'free') -> dict[str, Any]:
     """Run one ping-pong measurement; return the full result dict (rate, CPU, counts)."""
     if executor not in EXECUTORS:
         raise ValueError(f'executor must be one of {EXECUTORS}, got {executor!r}')
@@ -195,7 +196,7 @@ def pingpong_rate(executor: str, n: int, domain_id: int, *, history: str = 'keep
 def lockstep(executor: str = 'events', n: int = 3000, domain_id: int = 161, *,
              wait: str = 'callback', traj: bool = True, use_sim_time: bool = False,
              max_seconds: float = 3.0, warmup: int = 200,
-             affinity: str = 'free') -> Dict[str, Any]:
+             affinity: str = 'free') -> dict[str, Any]:
     """Run the plant/controller(/traj) lockstep; return steps/s and sim-time checks."""
     if wait not in ('callback', 'spin_once'):
         raise ValueError(f'wait must be callback or spin_once, got {wait!r}')
@@ -221,7 +222,7 @@ def _make_executor(name: str):
     raise ValueError(name)
 
 
-def _qos(cfg: Dict[str, Any]):
+def _qos(cfg: dict[str, Any]):
     from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
     if cfg.get('history', 'keep_all') == 'keep_all':
         return QoSProfile(history=HistoryPolicy.KEEP_ALL, reliability=ReliabilityPolicy.RELIABLE,
@@ -280,7 +281,7 @@ class _CpuWindow:
         return 0.0 if self.c0 is None else self.c1 - self.c0
 
 
-def _child_ping(cfg: Dict[str, Any]) -> Dict[str, Any]:
+def _child_ping(cfg: dict[str, Any]) -> dict[str, Any]:
     import rclpy
     from rclpy.node import Node
     from rclpy.task import Future
@@ -346,7 +347,7 @@ def _child_ping(cfg: Dict[str, Any]) -> Dict[str, Any]:
     return res
 
 
-def _child_echo(cfg: Dict[str, Any]) -> Dict[str, Any]:
+def _child_echo(cfg: dict[str, Any]) -> dict[str, Any]:
     import rclpy
     from rclpy.node import Node
     from sensor_msgs.msg import JointState
@@ -375,7 +376,7 @@ def _child_echo(cfg: Dict[str, Any]) -> Dict[str, Any]:
     return dict(count=st['count'], cpu_s=cpu.seconds())
 
 
-def _child_listener(cfg: Dict[str, Any]) -> Dict[str, Any]:
+def _child_listener(cfg: dict[str, Any]) -> dict[str, Any]:
     import rclpy
     from rclpy.node import Node
     from sensor_msgs.msg import JointState
@@ -438,13 +439,13 @@ class _SimTimeCheck:
         else:
             self.ahead += 1
 
-    def result(self) -> Dict[str, Any]:
+    def result(self) -> dict[str, Any]:
         return dict(clock_equal=self.equal, clock_behind=self.behind, clock_ahead=self.ahead,
                     clock_max_lag_steps=self.max_lag_steps,
                     ros_time_active=self.node.get_clock().ros_time_is_active)
 
 
-def _child_plant(cfg: Dict[str, Any]) -> Dict[str, Any]:
+def _child_plant(cfg: dict[str, Any]) -> dict[str, Any]:
     import rclpy
     from rclpy.task import Future
     from rosgraph_msgs.msg import Clock
@@ -561,7 +562,7 @@ def _child_plant(cfg: Dict[str, Any]) -> Dict[str, Any]:
     return res
 
 
-def _child_controller(cfg: Dict[str, Any]) -> Dict[str, Any]:
+def _child_controller(cfg: dict[str, Any]) -> dict[str, Any]:
     import rclpy
     from sensor_msgs.msg import JointState
     from trajectory_msgs.msg import JointTrajectory
@@ -573,8 +574,8 @@ def _child_controller(cfg: Dict[str, Any]) -> Dict[str, Any]:
     dt_ns = cfg['dt_ns']
     simcheck = _SimTimeCheck(node, cfg['use_sim_time'])
     cpu = _CpuWindow()
-    refs: Dict[int, Any] = {}
-    pending: Dict[int, Any] = {}
+    refs: dict[int, Any] = {}
+    pending: dict[int, Any] = {}
     st = dict(count=0, waited_for_ref=0, n_js=0, n_ref=0)
     out = JointState()
     out.name = list(JOINTS)
@@ -623,7 +624,7 @@ def _child_controller(cfg: Dict[str, Any]) -> Dict[str, Any]:
     return res
 
 
-def _child_traj(cfg: Dict[str, Any]) -> Dict[str, Any]:
+def _child_traj(cfg: dict[str, Any]) -> dict[str, Any]:
     import rclpy
     from builtin_interfaces.msg import Duration
     from rosgraph_msgs.msg import Clock
@@ -687,14 +688,14 @@ def _child_main(role: str, cfg_json: str) -> int:
 # --------------------------------------------------------------------------- CLI
 
 
-def _median_run(fn, repeat: int, **kw) -> Dict[str, Any]:
+def _median_run(fn, repeat: int, **kw) -> dict[str, Any]:
     runs = [fn(**kw) for _ in range(repeat)]
     best = dict(sorted(runs, key=lambda r: r['rate'])[len(runs) // 2])
     best['rates'] = [r['rate'] for r in runs]
     return best
 
 
-def _fmt_rates(r: Dict[str, Any]) -> str:
+def _fmt_rates(r: dict[str, Any]) -> str:
     rs = sorted(r['rates'])
     s = f"{statistics.median(rs):6.0f}/s"
     if len(rs) > 1:
@@ -702,7 +703,7 @@ def _fmt_rates(r: Dict[str, Any]) -> str:
     return s
 
 
-def _pp_row(args, ex: str, h: str, lst: bool, aff: str) -> Dict[str, Any]:
+def _pp_row(args, ex: str, h: str, lst: bool, aff: str) -> dict[str, Any]:
     r = _median_run(pingpong, args.repeat, executor=ex, n=args.n, domain_id=args.domain_id,
                     history=h, depth=10, listener=lst, max_seconds=args.max_seconds,
                     affinity=aff)
@@ -721,7 +722,7 @@ def _pp_row(args, ex: str, h: str, lst: bool, aff: str) -> Dict[str, Any]:
     return r
 
 
-def _print_pingpong(args) -> List[Dict[str, Any]]:
+def _print_pingpong(args) -> list[dict[str, Any]]:
     print(f'\nJointState ping-pong between processes (+1 raw listener), reliable/volatile, '
           f'n={args.n}, cap {args.max_seconds:.1f} s; median [min-max] of {args.repeat} runs')
     print(f"{'executor':8} {'history':12} {'listener':8} {'cpus':6} {'round trips':>20} "
@@ -735,7 +736,7 @@ def _print_pingpong(args) -> List[Dict[str, Any]]:
     return rows
 
 
-def _ls_row(args, ex: str, wait: str, traj: bool, ust: bool, aff: str) -> Dict[str, Any]:
+def _ls_row(args, ex: str, wait: str, traj: bool, ust: bool, aff: str) -> dict[str, Any]:
     r = _median_run(lockstep, args.repeat, executor=ex, n=args.n,
                     domain_id=args.domain_id + 1, wait=wait, traj=traj,
                     use_sim_time=ust, max_seconds=args.max_seconds, affinity=aff)
@@ -758,7 +759,7 @@ def _ls_row(args, ex: str, wait: str, traj: bool, ust: bool, aff: str) -> Dict[s
     return r
 
 
-def _print_lockstep(args) -> List[Dict[str, Any]]:
+def _print_lockstep(args) -> list[dict[str, Any]]:
     print(f'\nLockstep plant -> controller (-> traj), reliable KEEP_ALL, n={args.n}, '
           f'cap {args.max_seconds:.1f} s; median [min-max] of {args.repeat} runs')
     print(f"{'executor':8} {'plant wait':10} {'traj':5} {'sim_time':8} {'cpus':6} "
@@ -783,7 +784,7 @@ def _print_lockstep(args) -> List[Dict[str, Any]]:
     return rows
 
 
-def main(argv: Optional[List[str]] = None) -> int:
+def main(argv: list[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else argv
     if argv[:1] == ['--child']:
         return _child_main(argv[1], argv[2])
@@ -799,7 +800,7 @@ def main(argv: Optional[List[str]] = None) -> int:
     ap.add_argument('--domain-id', type=int, default=160, help='ROS_DOMAIN_ID (uses id, id+1)')
     ap.add_argument('--json', help='write all results to this file')
     args = ap.parse_args(argv)
-    out: Dict[str, Any] = {}
+    out: dict[str, Any] = {}
     if not args.lockstep or args.all:
         out['pingpong'] = _print_pingpong(args)
     if args.lockstep or args.all:

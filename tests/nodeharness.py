@@ -22,7 +22,6 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-
 from rosutil import BIN, Procs, ros_env
 
 _NS = 1_000_000_000

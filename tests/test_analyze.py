@@ -31,18 +31,17 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+
+import redres_bag as bagio
+from redres_analysis.analysis import analyze, metrics, segments, series_from_bag, series_from_run
+from redres_analysis.bagmetrics import summarize_bag
+from redres_bag.headless import custom_data, write_sim_bag
+from redres_cli import cli
 from redres_core import topics as T
 from redres_core.metrics import METRIC_KEYS, null_space_speed, summarize
 from redres_core.model import robot_from_params
 from redres_core.params import load_scenario
 from redres_core.sim import Change, run_headless
-
-from redres_bag import bagio
-from redres_cli import cli
-from redres_analysis.analysis import (analyze, metrics, segments, series_from_bag,
-                                   series_from_run)
-from redres_analysis.bagmetrics import summarize_bag
-from redres_bag.headless import custom_data, write_sim_bag
 
 REPO = Path(__file__).resolve().parents[1]
 LINEAR = REPO / "config" / "linear.yaml"
@@ -125,10 +124,15 @@ def test_analyze_reproduces_sim_json_metrics(gravity_bag: tuple[Path, dict],
             assert _close(run[key], sim[key]), (key, run[key], sim[key])
         else:
             assert run[key] == sim[key], key
-    # the same as bagmetrics (the other reader of the contract)
+    # redres launch's summary of the bag (summarize_bag) against the in-process simulator too
     ref = summarize_bag(bagio.read_bag(bag))
-    for key in METRIC_KEYS:
-        assert run[key] == ref[key] or _close(run[key], ref[key]), key
+    for key in SIM_JSON_KEYS:
+        if isinstance(sim[key], float):
+            assert _close(ref[key], sim[key]), (key, ref[key], sim[key])
+        else:
+            assert ref[key] == sim[key], key
+    assert ref["outcome"] == "ok" and ref["diverged_reason"] == ""
+    assert set(METRIC_KEYS) <= set(ref)
     # one segment (no change), equal to the run, and a table row each
     assert len(result["segments"]) == 1
     assert result["segments"][0]["rows"] == [0, 1001]

@@ -1,4 +1,4 @@
-"""Bag I/O (redres_bag.bagio): round trips, both readers, crash repair, errors, speed.
+"""Bag I/O (redres_bag): round trips, both readers, crash repair, errors, speed.
 
 Every expected value is computed here from the step index (closed-form functions below), not
 taken from the module's output; decoded values are compared exactly (float64 survives CDR).
@@ -25,19 +25,20 @@ import pytest
 import yaml
 
 try:  # the test venv installs the packages; fall back to the source tree
-    from redres_bag import bagio
+    import redres_bag
 except ImportError:  # pragma: no cover
     _SRC = Path(__file__).resolve().parents[1] / "ros_ws" / "src"
-    sys.path[:0] = [str(_SRC / "redres_cli"), str(_SRC / "redres_core")]
-    from redres_bag import bagio
-
+    sys.path[:0] = [str(_SRC / "redres_bag"), str(_SRC / "redres_core")]
+    import redres_bag
 from mcap.data_stream import ReadDataStream
 from mcap.reader import make_reader
 from mcap.records import Chunk, Message
 from mcap.stream_reader import breakup_chunk
 from mcap_ros2.decoder import DecoderFactory
-from redres_core import topics as T
 from rosbags.highlevel import AnyReader
+
+from redres_bag import cdr
+from redres_core import topics as T
 
 LOADER = getattr(yaml, "CSafeLoader", yaml.SafeLoader)
 DT_NS = 1_000_000  # 1 kHz
@@ -49,7 +50,7 @@ CUSTOM = {
     T.META_SOURCE: "sim",
     T.META_VERSION: "0.1.0",
 }
-SRC_PATHS = [str(Path(bagio.__file__).resolve().parents[1]),
+SRC_PATHS = [str(Path(redres_bag.__file__).resolve().parents[1]),
              str(Path(T.__file__).resolve().parents[1])]
 
 
@@ -80,7 +81,7 @@ def ref_of(i: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, float, float]:
             np.array([i / 13, 2.0]), i / 100, 0.01 + i / 1e5)
 
 
-def params_of(i: int) -> dict[str, bagio.ParameterValueT]:
+def params_of(i: int) -> dict[str, redres_bag.ParameterValueT]:
     return {"k": 1.0 + i, "damping": i % 2 == 0, "iters": 3 * i - 7, "pinv": f"m{i}"}
 
 
@@ -95,27 +96,28 @@ DIAG_EVERY = 100
 
 def write_run(path: Path, n: int, **kwargs: object) -> dict[str, int]:
     """Write ``n`` 1 kHz steps of all seven topics with the helpers; returns counts."""
-    with bagio.BagWriter(path, custom_data=CUSTOM, **kwargs) as w:  # type: ignore[arg-type]
+    with redres_bag.BagWriter(path, custom_data=CUSTOM, **kwargs) as w:  # type: ignore[arg-type]
         for topic, typ in T.TOPIC_TYPES.items():
             w.add_topic(topic, typ)
         write_steps(w, range(n))
         return w.counts
 
 
-def write_steps(w: bagio.BagWriter, steps: range) -> None:
+def write_steps(w: redres_bag.BagWriter, steps: range) -> None:
     for i in steps:
         t = i * DT_NS
-        w.write(T.CLOCK, t, bagio.clock(t))
-        w.write(T.JOINT_STATES, t, bagio.joint_state(t, NAMES, q_of(i), v_of(i), applied_of(i)))
-        w.write(T.REFERENCE, t, bagio.reference(t, *ref_of(i)))
-        w.write(T.TORQUE, t, bagio.joint_state(t, NAMES, q_of(i), v_of(i), tau_of(i)))
+        w.write(T.CLOCK, t, redres_bag.clock(t))
+        w.write(T.JOINT_STATES, t,
+                redres_bag.joint_state(t, NAMES, q_of(i), v_of(i), applied_of(i)))
+        w.write(T.REFERENCE, t, redres_bag.reference(t, *ref_of(i)))
+        w.write(T.TORQUE, t, redres_bag.joint_state(t, NAMES, q_of(i), v_of(i), tau_of(i)))
         w.write(T.CONTROLLER_STATE, t,
-                bagio.joint_state(t, FIELDS, cs_of(i), np.zeros(11), np.zeros(11)))
+                redres_bag.joint_state(t, FIELDS, cs_of(i), np.zeros(11), np.zeros(11)))
         if i % PARAM_EVERY == 0:
-            w.write(T.PARAMETER_EVENTS, t, bagio.parameter_event(t, "/redres_controller",
+            w.write(T.PARAMETER_EVENTS, t, redres_bag.parameter_event(t, "/redres_controller",
                                                                  params_of(i)))
         if i % DIAG_EVERY == 0:
-            w.write(T.DIAGNOSTICS, t, bagio.diagnostic_array(t, diag_of(i)))
+            w.write(T.DIAGNOSTICS, t, redres_bag.diagnostic_array(t, diag_of(i)))
 
 
 def expected_counts(n: int) -> dict[str, int]:
@@ -125,7 +127,7 @@ def expected_counts(n: int) -> dict[str, int]:
     return c
 
 
-def check_step_prefix(data: bagio.BagData, counts: dict[str, int]) -> None:
+def check_step_prefix(data: redres_bag.BagData, counts: dict[str, int]) -> None:
     """The decoded step topics equal the closed-form values of their first counts[topic] steps."""
     k = counts.get(T.JOINT_STATES, 0)
     js = data.joint_states
@@ -165,7 +167,7 @@ def check_step_prefix(data: bagio.BagData, counts: dict[str, int]) -> None:
     for _, _, changed in data.parameter_events:  # types survive, bool is not int
         assert [type(v) for v in changed.values()] == [float, bool, int, str]
     k = counts.get(T.DIAGNOSTICS, 0)
-    want = [bagio.DiagnosticRecord(i * DT_NS, lvl, name, msg, "", vals)
+    want = [redres_bag.DiagnosticRecord(i * DT_NS, lvl, name, msg, "", vals)
             for i in range(0, k * DIAG_EVERY, DIAG_EVERY) for lvl, name, msg, vals in diag_of(i)]
     assert data.diagnostics == want
 
@@ -229,8 +231,37 @@ def small_bag(tmp_path_factory: pytest.TempPathFactory) -> Path:
     return bag
 
 
+def test_read_messages_raw_in_log_time_order(small_bag: Path, tmp_path: Path) -> None:
+    """The player's reader: raw CDR in log-time order, file order within one time."""
+    got = redres_bag.read_messages(mcap_file(small_bag))
+    assert got.path == small_bag
+    assert [topic for _, topic, _ in got.messages] == [t for t, _ in record_sizes(N_SMALL)]
+    assert got.topics == {t: (typ, redres_bag.REDRES_QOS_PROFILES)
+                          for t, typ in T.TOPIC_TYPES.items()}
+    assert got.counts() == expected_counts(N_SMALL)
+    with AnyReader([small_bag]) as reader:  # the same bytes as an independent reader's
+        for conn in reader.connections:
+            want = [(t, bytes(d)) for _, t, d in reader.messages(connections=[conn])]
+            assert [(t, d) for t, topic, d in got.messages if topic == conn.topic] == want
+    bag = tmp_path / "unordered"
+    with redres_bag.BagWriter(bag, custom_data={}) as w:
+        for topic in (T.CLOCK, T.TORQUE):
+            w.add_topic(topic, T.TOPIC_TYPES[topic])
+        for t, topic in [(5, T.CLOCK), (3, T.TORQUE), (3, T.CLOCK), (1, T.TORQUE)]:
+            msg = (redres_bag.clock(t) if topic == T.CLOCK else
+                   redres_bag.joint_state(t, NAMES, q_of(t), v_of(t), tau_of(t)))
+            w.write(topic, t, msg)
+    got = redres_bag.read_messages(bag)
+    assert [(t, topic) for t, topic, _ in got.messages] == [
+        (1, T.TORQUE), (3, T.TORQUE), (3, T.CLOCK), (5, T.CLOCK)]
+    assert (got.start_ns, got.end_ns) == (1, 5)
+    (bag / "metadata.yaml").write_text("rosbag2_bagfile_information: {message_count: 3}\n")
+    with pytest.raises(redres_bag.BagFormatError, match="not a complete bag.*repair"):
+        redres_bag.read_messages(bag)
+
+
 def test_read_bag_round_trip(small_bag: Path) -> None:
-    data = bagio.read_bag(small_bag)
+    data = redres_bag.read_bag(small_bag)
     assert data.custom_data == CUSTOM
     assert data.topics == T.TOPIC_TYPES
     assert data.counts == expected_counts(N_SMALL)
@@ -238,8 +269,8 @@ def test_read_bag_round_trip(small_bag: Path) -> None:
     assert data.warnings == []
     check_step_prefix(data, expected_counts(N_SMALL))
     # the MCAP file itself is accepted too
-    assert bagio.read_bag(mcap_file(small_bag)).counts == data.counts
-    assert bagio.is_complete(small_bag)
+    assert redres_bag.read_bag(mcap_file(small_bag)).counts == data.counts
+    assert redres_bag.is_complete(small_bag)
 
 
 def test_anyreader_opens_and_decodes(small_bag: Path) -> None:
@@ -267,7 +298,7 @@ def test_mcap_ros2_reader_opens_and_decodes(small_bag: Path) -> None:
             schema = summary.schemas[ch.schema_id]
             assert (ch.message_encoding, schema.encoding) == ("cdr", "ros2msg")
             assert schema.name == T.TOPIC_TYPES[ch.topic]
-            assert ch.metadata["offered_qos_profiles"] == bagio.REDRES_QOS_PROFILES
+            assert ch.metadata["offered_qos_profiles"] == redres_bag.REDRES_QOS_PROFILES
             assert ch.metadata["topic_type_hash"].startswith("RIHS01_")
         got: dict[str, list] = {}
         for _, ch, msg, dec in reader.iter_decoded_messages():
@@ -347,7 +378,7 @@ def test_metadata_yaml_is_rosbag2_v9(small_bag: Path) -> None:
         [qos] = tm["offered_qos_profiles"]
         assert (qos["reliability"], qos["history"], qos["durability"]) == (
             "reliable", "keep_all", "transient_local")
-        want = ros_type_hash(tm["type"]) or bagio.typestore().hash_rihs01(tm["type"])
+        want = ros_type_hash(tm["type"]) or redres_bag.typestore().hash_rihs01(tm["type"])
         assert tm["type_description_hash"] == want
     # the same summary is embedded as the rosbag2 MCAP metadata record
     with open(mcap_file(small_bag), "rb") as fh:
@@ -360,13 +391,13 @@ def test_type_hashes_match_ros() -> None:
     if ros_type_hash("sensor_msgs/msg/JointState") is None:
         pytest.skip("no ROS type description JSON files found")
     for msgtype in set(T.TOPIC_TYPES.values()):
-        assert bagio.typestore().hash_rihs01(msgtype) == ros_type_hash(msgtype)
+        assert redres_bag.typestore().hash_rihs01(msgtype) == ros_type_hash(msgtype)
 
 
 def test_zstd_chunks_round_trip(tmp_path: Path) -> None:
     bag = tmp_path / "z"
     write_run(bag, 120, compression="zstd", chunk_size=8192)
-    data = bagio.read_bag(bag)
+    data = redres_bag.read_bag(bag)
     check_step_prefix(data, expected_counts(120))
     assert mcap_counts(bag) == anyreader_counts(bag) == expected_counts(120)
 
@@ -387,7 +418,7 @@ def test_rclpy_raw_bytes_round_trip(tmp_path: Path) -> None:
 
     n = 300
     bag = tmp_path / "rclpy"
-    with bagio.BagWriter(bag, custom_data=CUSTOM, chunk_size=2048) as w:
+    with redres_bag.BagWriter(bag, custom_data=CUSTOM, chunk_size=2048) as w:
         for topic, typ in T.TOPIC_TYPES.items():
             w.add_topic(topic, typ)
         for i in range(n):
@@ -422,7 +453,7 @@ def test_rclpy_raw_bytes_round_trip(tmp_path: Path) -> None:
                 da.header.stamp = stamp(t)
                 w.write_raw(T.DIAGNOSTICS, t, ser.serialize_message(da))
     t0 = 1_700_000_000 * 10**9
-    data = bagio.read_bag(bag)
+    data = redres_bag.read_bag(bag)
     assert data.warnings == []
     np.testing.assert_array_equal(data.joint_states.t_ns, t0 + np.arange(n) * DT_NS)
     np.testing.assert_array_equal(data.joint_states.position, [q_of(i) for i in range(n)])
@@ -438,7 +469,7 @@ def test_rclpy_raw_bytes_round_trip(tmp_path: Path) -> None:
     # the vectorized path handled rclpy's layout (garbage padding) for every message
     with AnyReader([bag]) as reader:
         raws = [d for c, _, d in reader.messages() if c.topic == T.JOINT_STATES]
-    assert sum(len(idx) for idx, _, _ in bagio._batches(raws, bagio._JS_STEPS)) == n
+    assert sum(len(idx) for idx, _, _ in cdr.batches(raws, cdr.JS_STEPS)) == n
     # both readers open it
     assert data.counts[T.TORQUE] == 0  # registered, never written
     written = {k: v for k, v in data.counts.items() if v}
@@ -455,20 +486,21 @@ def test_rclpy_raw_bytes_round_trip(tmp_path: Path) -> None:
 
 def test_fast_path_agrees_with_generic_decoder_on_mixed_layouts(tmp_path: Path) -> None:
     """Frame ids of several lengths, big-endian CDR, short arrays: values still exact."""
-    ts = bagio.typestore()
+    ts = redres_bag.typestore()
     bag = tmp_path / "mixed"
     n = 120
-    with bagio.BagWriter(bag, custom_data={}) as w:
+    with redres_bag.BagWriter(bag, custom_data={}) as w:
         w.add_topic(T.JOINT_STATES, T.TOPIC_TYPES[T.JOINT_STATES])
         for i in range(n):
             t = i * DT_NS
-            m = bagio.joint_state(t, NAMES, q_of(i), v_of(i), tau_of(i), frame_id="f" * (i % 5))
+            m = redres_bag.joint_state(t, NAMES, q_of(i), v_of(i), tau_of(i),
+                                       frame_id="f" * (i % 5))
             if i % 17 == 3:
                 m.effort = np.zeros(0)  # a short array -> NaN row + warning
             big = i % 10 == 7
             raw = ts.serialize_cdr(m, m.__msgtype__, little_endian=not big)
             w.write_raw(T.JOINT_STATES, t, raw)
-    data = bagio.read_bag(bag)
+    data = redres_bag.read_bag(bag)
     js = data.joint_states
     short = np.array([i % 17 == 3 for i in range(n)])
     np.testing.assert_array_equal(js.position, [q_of(i) for i in range(n)])
@@ -482,13 +514,13 @@ def test_fast_path_agrees_with_generic_decoder_on_mixed_layouts(tmp_path: Path) 
 
 def test_changing_joint_names_are_an_error(tmp_path: Path) -> None:
     bag = tmp_path / "names"
-    with bagio.BagWriter(bag, custom_data={}) as w:
+    with redres_bag.BagWriter(bag, custom_data={}) as w:
         w.add_topic(T.TORQUE, T.TOPIC_TYPES[T.TORQUE])
         for i in range(10):
             names = NAMES if i != 6 else ["joint1", "joint3", "joint2"]
-            w.write(T.TORQUE, i, bagio.joint_state(i, names, q_of(i), v_of(i), tau_of(i)))
-    with pytest.raises(bagio.BagFormatError, match=r"/redres/torque: message 6 has names"):
-        bagio.read_bag(bag)
+            w.write(T.TORQUE, i, redres_bag.joint_state(i, names, q_of(i), v_of(i), tau_of(i)))
+    with pytest.raises(redres_bag.BagFormatError, match=r"/redres/torque: message 6 has names"):
+        redres_bag.read_bag(bag)
 
 
 def test_decode_cdr_accepts_rclpy_trailing_bytes() -> None:
@@ -496,83 +528,83 @@ def test_decode_cdr_accepts_rclpy_trailing_bytes() -> None:
     from rcl_interfaces.msg import ParameterEvent
 
     raw = ser.serialize_message(ParameterEvent(node="/n"))
-    msg = bagio.decode_cdr(raw, "rcl_interfaces/msg/ParameterEvent")
+    msg = redres_bag.decode_cdr(raw, "rcl_interfaces/msg/ParameterEvent")
     assert msg.node == "/n" and list(msg.changed_parameters) == []
     with pytest.raises(ValueError, match="not CDR"):
-        bagio.decode_cdr(b"\x07\x07\x00\x00", "rcl_interfaces/msg/ParameterEvent")
+        redres_bag.decode_cdr(b"\x07\x07\x00\x00", "rcl_interfaces/msg/ParameterEvent")
     with pytest.raises(ValueError, match="truncated"):
-        bagio.decode_cdr(raw[:9], "rcl_interfaces/msg/ParameterEvent")
+        redres_bag.decode_cdr(raw[:9], "rcl_interfaces/msg/ParameterEvent")
 
 
 # ---- writer behaviour -------------------------------------------------------------------
 
 def test_refuses_to_overwrite(tmp_path: Path, small_bag: Path) -> None:
     before = mcap_file(small_bag).read_bytes()
-    with pytest.raises(bagio.BagExistsError) as err:
-        bagio.BagWriter(small_bag, custom_data={})
+    with pytest.raises(redres_bag.BagExistsError) as err:
+        redres_bag.BagWriter(small_bag, custom_data={})
     assert str(small_bag) in str(err.value) and err.value.path == small_bag
-    assert mcap_file(small_bag).read_bytes() == before and bagio.is_complete(small_bag)
+    assert mcap_file(small_bag).read_bytes() == before and redres_bag.is_complete(small_bag)
     empty = tmp_path / "empty_dir"
     empty.mkdir()
-    with pytest.raises(bagio.BagExistsError, match="empty_dir"):
-        bagio.BagWriter(empty, custom_data={})
+    with pytest.raises(redres_bag.BagExistsError, match="empty_dir"):
+        redres_bag.BagWriter(empty, custom_data={})
     assert list(empty.iterdir()) == []
     afile = tmp_path / "a_file"
     afile.write_text("x")
-    with pytest.raises(bagio.BagExistsError, match="a_file"):
-        bagio.BagWriter(afile, custom_data={})
+    with pytest.raises(redres_bag.BagExistsError, match="a_file"):
+        redres_bag.BagWriter(afile, custom_data={})
     assert afile.read_text() == "x"
-    assert issubclass(bagio.BagExistsError, bagio.BagError)
+    assert issubclass(redres_bag.BagExistsError, redres_bag.BagError)
 
 
 def test_exception_inside_with_still_closes_cleanly(tmp_path: Path) -> None:
     bag = tmp_path / "boom"
     with pytest.raises(RuntimeError, match="controller died"):
-        with bagio.BagWriter(bag, custom_data=CUSTOM, chunk_size=1024) as w:
+        with redres_bag.BagWriter(bag, custom_data=CUSTOM, chunk_size=1024) as w:
             for topic, typ in T.TOPIC_TYPES.items():
                 w.add_topic(topic, typ)
             write_steps(w, range(77))
             raise RuntimeError("controller died")
     assert w.closed
-    assert bagio.is_complete(bag)
-    data = bagio.read_bag(bag)
+    assert redres_bag.is_complete(bag)
+    data = redres_bag.read_bag(bag)
     assert data.counts == expected_counts(77) == metadata_counts(bag)
     check_step_prefix(data, data.counts)
 
 
 def test_writer_misuse_raises_bag_errors(tmp_path: Path) -> None:
-    with pytest.raises(bagio.BagWriteError, match="custom_data"):
-        bagio.BagWriter(tmp_path / "c", custom_data={"n": 3})  # type: ignore[dict-item]
-    w = bagio.BagWriter(tmp_path / "m", custom_data={})
+    with pytest.raises(redres_bag.BagWriteError, match="custom_data"):
+        redres_bag.BagWriter(tmp_path / "c", custom_data={"n": 3})  # type: ignore[dict-item]
+    w = redres_bag.BagWriter(tmp_path / "m", custom_data={})
     cid = w.add_topic(T.CLOCK, T.TOPIC_TYPES[T.CLOCK])
     assert w.add_topic(T.CLOCK, T.TOPIC_TYPES[T.CLOCK]) == cid
-    with pytest.raises(bagio.BagWriteError, match="registered as"):
+    with pytest.raises(redres_bag.BagWriteError, match="registered as"):
         w.add_topic(T.CLOCK, "std_msgs/msg/String")
-    with pytest.raises(bagio.BagWriteError, match="unknown message type"):
+    with pytest.raises(redres_bag.BagWriteError, match="unknown message type"):
         w.add_topic("/x", "nope_msgs/msg/Nope")
-    with pytest.raises(bagio.BagWriteError, match="offered_qos_profiles"):
+    with pytest.raises(redres_bag.BagWriteError, match="offered_qos_profiles"):
         w.add_topic("/y", "std_msgs/msg/String", qos_profiles="a: [")
-    with pytest.raises(bagio.BagWriteError, match="was not added"):
-        w.write(T.JOINT_STATES, 0, bagio.clock(0))
-    with pytest.raises(bagio.BagWriteError, match="carries rosgraph_msgs/msg/Clock"):
-        w.write(T.CLOCK, 0, bagio.joint_state(0, NAMES, q_of(0), v_of(0), tau_of(0)))
-    with pytest.raises(bagio.BagWriteError, match="log time"):
-        w.write(T.CLOCK, -1, bagio.clock(0))
-    w.write(T.CLOCK, 5, bagio.clock(5))
+    with pytest.raises(redres_bag.BagWriteError, match="was not added"):
+        w.write(T.JOINT_STATES, 0, redres_bag.clock(0))
+    with pytest.raises(redres_bag.BagWriteError, match="carries rosgraph_msgs/msg/Clock"):
+        w.write(T.CLOCK, 0, redres_bag.joint_state(0, NAMES, q_of(0), v_of(0), tau_of(0)))
+    with pytest.raises(redres_bag.BagWriteError, match="log time"):
+        w.write(T.CLOCK, -1, redres_bag.clock(0))
+    w.write(T.CLOCK, 5, redres_bag.clock(5))
     w.close()
     w.close()  # idempotent
-    with pytest.raises(bagio.BagWriteError, match="closed"):
+    with pytest.raises(redres_bag.BagWriteError, match="closed"):
         w.write_raw(T.CLOCK, 6, b"\x00\x01\x00\x00" + bytes(8))
-    assert bagio.read_bag(tmp_path / "m").counts == {T.CLOCK: 1}
+    assert redres_bag.read_bag(tmp_path / "m").counts == {T.CLOCK: 1}
 
 
 def test_empty_qos_profiles_and_empty_bag(tmp_path: Path) -> None:
     bag = tmp_path / "noqos"
-    with bagio.BagWriter(bag, custom_data={}) as w:
+    with redres_bag.BagWriter(bag, custom_data={}) as w:
         w.add_topic(T.CLOCK, T.TOPIC_TYPES[T.CLOCK], qos_profiles="")
     assert metadata(bag)["topics_with_message_count"][0]["topic_metadata"][
         "offered_qos_profiles"] == []
-    data = bagio.read_bag(bag)
+    data = redres_bag.read_bag(bag)
     assert data.counts == {T.CLOCK: 0} and len(data.joint_states) == 0
     assert data.joint_states.position.shape == (0, 0) and data.reference.rd.shape == (0, 2)
     assert (data.start_ns, data.end_ns) == (0, 0)
@@ -580,15 +612,15 @@ def test_empty_qos_profiles_and_empty_bag(tmp_path: Path) -> None:
 
 def test_helpers_validate_and_fill_every_field() -> None:
     with pytest.raises(ValueError, match="velocity: expected 3 values, got 2"):
-        bagio.joint_state(0, NAMES, [1, 2, 3], [1, 2], [1, 2, 3])
+        redres_bag.joint_state(0, NAMES, [1, 2, 3], [1, 2], [1, 2, 3])
     with pytest.raises(ValueError, match="rd: expected 2"):
-        bagio.reference(0, [1, 2, 3], [1, 2], [1, 2], 0.0, 0.0)
+        redres_bag.reference(0, [1, 2, 3], [1, 2], [1, 2], 0.0, 0.0)
     with pytest.raises(ValueError, match="unsupported value type list"):
-        bagio.parameter_event(0, "/n", {"x": [1, 2]})  # type: ignore[dict-item]
-    m = bagio.joint_state(-1, NAMES, [1, 2, 3], [4, 5, 6], [7, 8, 9])
+        redres_bag.parameter_event(0, "/n", {"x": [1, 2]})  # type: ignore[dict-item]
+    m = redres_bag.joint_state(-1, NAMES, [1, 2, 3], [4, 5, 6], [7, 8, 9])
     assert (m.header.stamp.sec, m.header.stamp.nanosec) == (-1, 999_999_999)
     assert all(a.dtype == np.float64 for a in (m.position, m.velocity, m.effort))
-    ev = bagio.parameter_event(0, "/n", {"b": np.bool_(True), "i": np.int32(4), "f": 1})
+    ev = redres_bag.parameter_event(0, "/n", {"b": np.bool_(True), "i": np.int32(4), "f": 1})
     types = [p.value.type for p in ev.changed_parameters]
     assert types == [1, 2, 2]
     v = ev.changed_parameters[0].value
@@ -599,7 +631,7 @@ def test_helpers_validate_and_fill_every_field() -> None:
 def test_thread_safety(tmp_path: Path) -> None:
     bag = tmp_path / "threads"
     n = 400
-    with bagio.BagWriter(bag, custom_data={}, chunk_size=1500) as w:
+    with redres_bag.BagWriter(bag, custom_data={}, chunk_size=1500) as w:
         for topic in (T.JOINT_STATES, T.TORQUE, T.CLOCK):
             w.add_topic(topic, T.TOPIC_TYPES[topic])
 
@@ -607,9 +639,9 @@ def test_thread_safety(tmp_path: Path) -> None:
             for i in range(offset, n, 2):
                 t = i * DT_NS
                 if topic == T.CLOCK:
-                    w.write(topic, t, bagio.clock(t))
+                    w.write(topic, t, redres_bag.clock(t))
                 else:
-                    w.write(topic, t, bagio.joint_state(t, NAMES, q_of(i), v_of(i), tau_of(i)))
+                    w.write(topic, t, redres_bag.joint_state(t, NAMES, q_of(i), v_of(i), tau_of(i)))
 
         threads = [threading.Thread(target=worker, args=(topic, off))
                    for topic in (T.JOINT_STATES, T.TORQUE, T.CLOCK) for off in (0, 1)]
@@ -617,7 +649,7 @@ def test_thread_safety(tmp_path: Path) -> None:
             th.start()
         for th in threads:
             th.join()
-    data = bagio.read_bag(bag)
+    data = redres_bag.read_bag(bag)
     assert data.counts == {T.JOINT_STATES: n, T.TORQUE: n, T.CLOCK: n} == mcap_counts(bag)
     for series in (data.joint_states, data.torque):  # read back in log-time order
         np.testing.assert_array_equal(series.t_ns, np.arange(n) * DT_NS)
@@ -634,30 +666,31 @@ def snapshot(bag: Path, dst: Path) -> Path:
 
 def test_time_budget_flushes_chunks(tmp_path: Path) -> None:
     bag = tmp_path / "timed"
-    with bagio.BagWriter(bag, custom_data=CUSTOM, chunk_size=10**9, flush_interval_s=0.05) as w:
+    with redres_bag.BagWriter(bag, custom_data=CUSTOM, chunk_size=10**9,
+                              flush_interval_s=0.05) as w:
         w.add_topic(T.CLOCK, T.TOPIC_TYPES[T.CLOCK])
-        w.write(T.CLOCK, 0, bagio.clock(0))
-        first = bagio.repair_bag(snapshot(bag, tmp_path / "s0"))
+        w.write(T.CLOCK, 0, redres_bag.clock(0))
+        first = redres_bag.repair_bag(snapshot(bag, tmp_path / "s0"))
         time.sleep(0.08)
-        w.write(T.CLOCK, 1, bagio.clock(1))  # > 50 ms since the last flush: chunk closed
-        second = bagio.repair_bag(snapshot(bag, tmp_path / "s1"))
-        w.write(T.CLOCK, 2, bagio.clock(2))  # within the budget: stays in memory
-        third = bagio.repair_bag(snapshot(bag, tmp_path / "s2"))
+        w.write(T.CLOCK, 1, redres_bag.clock(1))  # > 50 ms since the last flush: chunk closed
+        second = redres_bag.repair_bag(snapshot(bag, tmp_path / "s1"))
+        w.write(T.CLOCK, 2, redres_bag.clock(2))  # within the budget: stays in memory
+        third = redres_bag.repair_bag(snapshot(bag, tmp_path / "s2"))
     assert first.message_count == 0
     assert second.recovered == third.recovered == {T.CLOCK: 2}
-    assert bagio.read_bag(tmp_path / "s2").custom_data == CUSTOM
+    assert redres_bag.read_bag(tmp_path / "s2").custom_data == CUSTOM
 
 
 def test_size_budget_bounds_unflushed_bytes(tmp_path: Path) -> None:
     bag = tmp_path / "sized"
     chunk = 4096
     unflushed, worst, grown = 0, 0, 0
-    with bagio.BagWriter(bag, custom_data={}, chunk_size=chunk, flush_interval_s=None) as w:
+    with redres_bag.BagWriter(bag, custom_data={}, chunk_size=chunk, flush_interval_s=None) as w:
         w.add_topic(T.CONTROLLER_STATE, T.TOPIC_TYPES[T.CONTROLLER_STATE])
         size = mcap_file(bag).stat().st_size
         for i in range(500):
-            msg = bagio.joint_state(i, FIELDS, cs_of(i), np.zeros(11), np.zeros(11))
-            raw = bagio.typestore().serialize_cdr(msg, msg.__msgtype__)
+            msg = redres_bag.joint_state(i, FIELDS, cs_of(i), np.zeros(11), np.zeros(11))
+            raw = redres_bag.typestore().serialize_cdr(msg, msg.__msgtype__)
             w.write_raw(T.CONTROLLER_STATE, i, raw)
             unflushed += 31 + len(raw)
             new = mcap_file(bag).stat().st_size
@@ -670,14 +703,14 @@ def test_size_budget_bounds_unflushed_bytes(tmp_path: Path) -> None:
 
 def test_flush_thread_flushes_without_writes(tmp_path: Path) -> None:
     bag = tmp_path / "bg"
-    with bagio.BagWriter(bag, custom_data={}, chunk_size=10**9, flush_interval_s=0.05,
+    with redres_bag.BagWriter(bag, custom_data={}, chunk_size=10**9, flush_interval_s=0.05,
                          flush_thread=True) as w:
         w.add_topic(T.CLOCK, T.TOPIC_TYPES[T.CLOCK])
-        w.write(T.CLOCK, 0, bagio.clock(0))
+        w.write(T.CLOCK, 0, redres_bag.clock(0))
         deadline = time.monotonic() + 5.0
         while time.monotonic() < deadline:
             time.sleep(0.05)
-            rep = bagio.repair_bag(snapshot(bag, tmp_path / f"s{time.monotonic_ns()}"))
+            rep = redres_bag.repair_bag(snapshot(bag, tmp_path / f"s{time.monotonic_ns()}"))
             if rep.message_count == 1:
                 break
         assert rep.recovered == {T.CLOCK: 1}
@@ -713,8 +746,8 @@ def expected_after_cut(table: list[tuple[int, int, dict[str, int]]], cut: int) -
 
 
 def check_repaired(bag: Path, want: dict[str, int]) -> None:
-    assert bagio.is_complete(bag)
-    data = bagio.read_bag(bag)
+    assert redres_bag.is_complete(bag)
+    data = redres_bag.read_bag(bag)
     nonzero = {k: v for k, v in data.counts.items() if v}
     assert nonzero == want
     assert mcap_counts(bag) == want
@@ -728,7 +761,7 @@ def check_repaired(bag: Path, want: dict[str, int]) -> None:
 def test_repair_truncated_at_many_offsets(tmp_path: Path) -> None:
     src = tmp_path / "full"
     n = 160
-    with bagio.BagWriter(src, custom_data=CUSTOM, chunk_size=3000, flush_interval_s=None) as w:
+    with redres_bag.BagWriter(src, custom_data=CUSTOM, chunk_size=3000, flush_interval_s=None) as w:
         for topic, typ in T.TOPIC_TYPES.items():
             w.add_topic(topic, typ)
         preliminary = (src / "metadata.yaml").read_text()
@@ -749,12 +782,12 @@ def test_repair_truncated_at_many_offsets(tmp_path: Path) -> None:
         with open(mcap_file(bag), "r+b") as fh:
             fh.truncate(cut)
         (bag / "metadata.yaml").write_text(preliminary)
-        assert not bagio.is_complete(bag)
-        with pytest.raises(bagio.BagFormatError, match="repair"):
-            bagio.read_bag(bag)
+        assert not redres_bag.is_complete(bag)
+        with pytest.raises(redres_bag.BagFormatError, match="repair"):
+            redres_bag.read_bag(bag)
         original = mcap_file(bag).read_bytes()
         want = expected_after_cut(table, cut) if cut < table[-1][1] + 1 else full
-        rep = bagio.repair_bag(bag)
+        rep = redres_bag.repair_bag(bag)
         assert {k: v for k, v in rep.recovered.items() if v} == want, cut
         assert rep.message_count == sum(want.values())
         assert rep.bytes_total == cut and rep.bytes_used <= cut
@@ -764,23 +797,23 @@ def test_repair_truncated_at_many_offsets(tmp_path: Path) -> None:
         if want:
             assert rep.start_ns == 0 and rep.end_ns == (want[T.CLOCK] - 1) * DT_NS
         if cut % 3 == 0:
-            again = bagio.repair_bag(bag)  # a repaired bag is complete: nothing to do
+            again = redres_bag.repair_bag(bag)  # a repaired bag is complete: nothing to do
             assert again.already_complete and again.recovered == rep.recovered
 
 
 def test_repair_after_crash_while_closing(tmp_path: Path) -> None:
     """Finished MCAP but preliminary metadata.yaml (killed between the two)."""
     bag = tmp_path / "closing"
-    with bagio.BagWriter(bag, custom_data=CUSTOM) as w:
+    with redres_bag.BagWriter(bag, custom_data=CUSTOM) as w:
         for topic, typ in T.TOPIC_TYPES.items():
             w.add_topic(topic, typ)
         preliminary = (bag / "metadata.yaml").read_text()
         write_steps(w, range(90))
     (bag / "metadata.yaml").write_text(preliminary)
-    assert not bagio.is_complete(bag)
-    with pytest.raises(bagio.BagFormatError, match="lists 0 messages.*holds 453 .*repair"):
-        bagio.read_bag(bag)
-    rep = bagio.repair_bag(bag)
+    assert not redres_bag.is_complete(bag)
+    with pytest.raises(redres_bag.BagFormatError, match="lists 0 messages.*holds 453 .*repair"):
+        redres_bag.read_bag(bag)
+    rep = redres_bag.repair_bag(bag)
     assert not rep.already_complete and rep.recovered == expected_counts(90)
     check_repaired(bag, expected_counts(90))
 
@@ -791,7 +824,7 @@ def test_repair_without_metadata_yaml(tmp_path: Path) -> None:
     (bag / "metadata.yaml").unlink()
     with open(mcap_file(bag), "r+b") as fh:
         fh.truncate(mcap_file(bag).stat().st_size - 100)
-    rep = bagio.repair_bag(bag)
+    rep = redres_bag.repair_bag(bag)
     assert rep.recovered == expected_counts(60)
     check_repaired(bag, expected_counts(60))  # custom_data from the MCAP 'redres' record
 
@@ -802,9 +835,9 @@ CHILD = textwrap.dedent("""
     sys.path[:0] = {paths!r}
     sys.path.insert(0, {testdir!r})
     import test_bagio as tb
-    from redres_bag import bagio
+    import redres_bag
     from redres_core import topics as T
-    w = bagio.BagWriter(Path({bag!r}), custom_data=tb.CUSTOM, chunk_size={chunk},
+    w = redres_bag.BagWriter(Path({bag!r}), custom_data=tb.CUSTOM, chunk_size={chunk},
                         flush_interval_s=None)
     for topic, typ in T.TOPIC_TYPES.items():
         w.add_topic(topic, typ)
@@ -815,7 +848,7 @@ CHILD = textwrap.dedent("""
 
 def record_sizes(n: int) -> list[tuple[str, int]]:
     """(topic, MCAP message record size) of every message of an n-step run, in write order."""
-    ts = bagio.typestore()
+    ts = redres_bag.typestore()
     out: list[tuple[str, int]] = []
 
     class Sizer:
@@ -835,12 +868,12 @@ def test_sigkilled_writer_is_repaired_within_the_chunk_bound(tmp_path: Path) -> 
     proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
                           timeout=120)
     assert proc.returncode == -signal.SIGKILL, proc.stderr
-    assert not bagio.is_complete(bag)
-    with pytest.raises(bagio.BagFormatError, match="incomplete.*repair"):
-        bagio.read_bag(bag)
+    assert not redres_bag.is_complete(bag)
+    with pytest.raises(redres_bag.BagFormatError, match="incomplete.*repair"):
+        redres_bag.read_bag(bag)
     assert metadata(bag)["custom_data"] == CUSTOM  # the preliminary metadata says what it is
     original = mcap_file(bag).read_bytes()
-    rep = bagio.repair_bag(bag)
+    rep = redres_bag.repair_bag(bag)
     assert rep.original_path is not None and rep.original_path.read_bytes() == original
     got = {k: v for k, v in rep.recovered.items() if v}
     check_repaired(bag, got)  # every recovered message is a correct prefix of its topic
@@ -863,8 +896,8 @@ def test_sigkilled_writer_is_repaired_within_the_chunk_bound(tmp_path: Path) -> 
 def test_not_a_bag_errors_name_the_path(tmp_path: Path, small_bag: Path) -> None:
     nometa = tmp_path / "nometa"
     nometa.mkdir()
-    with pytest.raises(bagio.BagFormatError) as err:
-        bagio.read_bag(nometa)
+    with pytest.raises(redres_bag.BagFormatError) as err:
+        redres_bag.read_bag(nometa)
     assert err.value.path == nometa
     assert str(err.value) == f"{nometa}: not a rosbag2 bag (no metadata.yaml)"
     assert "\n" not in str(err.value)
@@ -872,44 +905,44 @@ def test_not_a_bag_errors_name_the_path(tmp_path: Path, small_bag: Path) -> None
     notmcap = tmp_path / "notmcap"
     shutil.copytree(small_bag, notmcap)
     mcap_file(notmcap).write_bytes(b"SQLite format 3\x00" + bytes(100))
-    with pytest.raises(bagio.BagFormatError, match=f"^{notmcap}: .* is not an MCAP file$"):
-        bagio.read_bag(notmcap)
-    with pytest.raises(bagio.BagFormatError, match="not an MCAP file"):
-        bagio.repair_bag(notmcap)
-    assert not bagio.is_complete(notmcap)
+    with pytest.raises(redres_bag.BagFormatError, match=f"^{notmcap}: .* is not an MCAP file$"):
+        redres_bag.read_bag(notmcap)
+    with pytest.raises(redres_bag.BagFormatError, match="not an MCAP file"):
+        redres_bag.repair_bag(notmcap)
+    assert not redres_bag.is_complete(notmcap)
 
     plain = tmp_path / "plain.txt"
     plain.write_text("hello")
-    with pytest.raises(bagio.BagFormatError, match=f"^{plain}: not a bag directory"):
-        bagio.read_bag(plain)
+    with pytest.raises(redres_bag.BagFormatError, match=f"^{plain}: not a bag directory"):
+        redres_bag.read_bag(plain)
     missing = tmp_path / "missing"
-    with pytest.raises(bagio.BagFormatError, match=f"^{missing}: does not exist$"):
-        bagio.read_bag(missing)
-    with pytest.raises(bagio.BagFormatError, match="does not exist"):
-        bagio.repair_bag(missing)
-    with pytest.raises(bagio.BagFormatError, match="no MCAP file"):
-        bagio.repair_bag(nometa)
+    with pytest.raises(redres_bag.BagFormatError, match=f"^{missing}: does not exist$"):
+        redres_bag.read_bag(missing)
+    with pytest.raises(redres_bag.BagFormatError, match="does not exist"):
+        redres_bag.repair_bag(missing)
+    with pytest.raises(redres_bag.BagFormatError, match="no MCAP file"):
+        redres_bag.repair_bag(nometa)
 
     badyaml = tmp_path / "badyaml"
     shutil.copytree(small_bag, badyaml)
     (badyaml / "metadata.yaml").write_text("rosbag2_bagfile_information: [unclosed\n")
-    with pytest.raises(bagio.BagFormatError, match=f"^{badyaml}: unreadable metadata.yaml"):
-        bagio.read_bag(badyaml)
+    with pytest.raises(redres_bag.BagFormatError, match=f"^{badyaml}: unreadable metadata.yaml"):
+        redres_bag.read_bag(badyaml)
     for p in (nometa, plain, missing, badyaml):
-        assert not bagio.is_complete(p)
-    assert issubclass(bagio.BagFormatError, bagio.BagError)
+        assert not redres_bag.is_complete(p)
+    assert issubclass(redres_bag.BagFormatError, redres_bag.BagError)
 
 
 def test_require_names_bag_and_everything_missing(small_bag: Path, tmp_path: Path) -> None:
-    data = bagio.read_bag(small_bag)
+    data = redres_bag.read_bag(small_bag)
     data.require(list(T.TOPIC_TYPES), [T.META_PARAMS, T.META_SCENARIO])
     bag = tmp_path / "partial"
-    with bagio.BagWriter(bag, custom_data={T.META_SCENARIO: "x"}) as w:
+    with redres_bag.BagWriter(bag, custom_data={T.META_SCENARIO: "x"}) as w:
         w.add_topic(T.CLOCK, T.TOPIC_TYPES[T.CLOCK])
         w.add_topic(T.TORQUE, T.TOPIC_TYPES[T.TORQUE])
-        w.write(T.CLOCK, 0, bagio.clock(0))
-    part = bagio.read_bag(bag)
-    with pytest.raises(bagio.BagFormatError) as err:
+        w.write(T.CLOCK, 0, redres_bag.clock(0))
+    part = redres_bag.read_bag(bag)
+    with pytest.raises(redres_bag.BagFormatError) as err:
         part.require([T.CLOCK, T.TORQUE, T.JOINT_STATES], [T.META_SCENARIO, T.META_PARAMS])
     assert str(err.value) == (f"{bag}: missing or empty topics /redres/torque, /joint_states; "
                               "missing custom_data keys redres.params")
@@ -918,21 +951,21 @@ def test_require_names_bag_and_everything_missing(small_bag: Path, tmp_path: Pat
 
 # ---- speed --------------------------------------------------------------------------------
 
-def test_read_bag_of_a_5s_1khz_run_is_fast(tmp_path: Path) -> None:
+def test_read_bag_of_a_5s_1khz_run(tmp_path: Path) -> None:
+    """A whole 5 s run at 1 kHz reads back complete (its speed: bench/bench_bag_read.py)."""
     bag = tmp_path / "five_seconds"
     n = 5000
     t0 = time.perf_counter()
     write_run(bag, n)
     t_write = time.perf_counter() - t0
-    bagio.read_bag(bag)  # warm-up (type compilation, caches)
+    redres_bag.read_bag(bag)  # warm-up (type compilation, caches)
     best = float("inf")
     for _ in range(3):
         t0 = time.perf_counter()
-        data = bagio.read_bag(bag)
+        data = redres_bag.read_bag(bag)
         best = min(best, time.perf_counter() - t0)
     total = sum(data.counts.values())
     print(f"\nwrite {total} msgs: {t_write:.2f} s ({total / t_write:.0f} msg/s incl. message "
           f"building); read_bag: {best:.3f} s")
     assert data.counts == expected_counts(n)
     check_step_prefix(data, data.counts)
-    assert best < 1.0

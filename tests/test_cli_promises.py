@@ -22,10 +22,10 @@ from collections.abc import Sequence
 from pathlib import Path
 
 import pytest
-from redres_core.errors import ConfigError, ExitCode, RedresError
 
 from redres_cli import cli
 from redres_cli.errors import RedresToolsError
+from redres_core.errors import ConfigError, ExitCode, RedresError
 
 REPO = Path(__file__).resolve().parents[1]
 LINEAR = REPO / "config" / "linear.yaml"
@@ -93,10 +93,10 @@ def bag(tmp_path_factory: pytest.TempPathFactory) -> Path:
 
 # --- one exception root, one exit-code table -----------------------------------------
 def test_tools_errors_are_redres_errors() -> None:
-    from redres_bag.bagio import BagFormatError
+    from redres_analysis.study import GridError
+    from redres_bag import BagFormatError
     from redres_cli.cmd_paramcli import ParamCliError, ParamInputError
     from redres_cli.launcher import LaunchError
-    from redres_analysis.study import GridError
 
     for cls in (RedresToolsError, BagFormatError, LaunchError, GridError, ParamCliError,
                 ParamInputError, cli.UsageError):
@@ -122,7 +122,7 @@ def _main_raising(monkeypatch: pytest.MonkeyPatch, exc: BaseException) -> int:
     (lambda: ConfigError("k: not a number", name="k"), ExitCode.USAGE),
     (lambda: RedresToolsError("bad --out"), ExitCode.USAGE),
     (lambda: cli.UsageError("bad --set-at"), ExitCode.USAGE),
-    (lambda: __import__("redres_bag.bagio", fromlist=["x"]).BagFormatError("b", "x"),
+    (lambda: __import__("redres_bag", fromlist=["x"]).BagFormatError("b", "x"),
      ExitCode.USAGE),
     (lambda: __import__("redres_cli.launcher", fromlist=["x"]).LaunchError(
         "redres_sim died", int(ExitCode.FAILURE)), ExitCode.FAILURE),

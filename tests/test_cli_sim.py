@@ -11,10 +11,10 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from redres_core import _kernels
+
+import redres_bag as bagio
+from redres_core import _kernels, sim
 from redres_core import params as P
-from redres_core import sim
-from redres_bag import bagio
 
 ROOT = Path(__file__).resolve().parents[1]
 CONFIG = ROOT / "config"
@@ -147,9 +147,8 @@ def test_compiled_and_plain_kernels_agree() -> None:
 
 def test_the_bag_records_the_plant_facts(tmp_path: Path) -> None:
     """One final /diagnostics status of redres_sim carrying run_facts, as the plant's."""
-    from redres_core.verdict import FACTS_KEY, RunFacts, judge
-
     from redres_analysis.bagverdict import verdict_of_bag
+    from redres_core.verdict import FACTS_KEY, RunFacts, judge
 
     out = tmp_path / "bag"
     res = redres("sim", str(CONFIG / "linear.yaml"), "-p", "duration:=0.3", "--out",

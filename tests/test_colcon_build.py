@@ -161,3 +161,31 @@ print(m.__file__)
 EOF
 ''')
     assert Path(out.strip().splitlines()[-1]).resolve().is_relative_to((ws / 'install').resolve())
+
+
+def test_sourced_install_finds_executables_scenarios_and_launch_file(workspace):
+    """After `source install/setup.bash`, the launcher finds the node executables through
+    the ament index (not next to the venv's Python) and the scenario files in share/."""
+    ws, env = workspace
+    install = ws / 'install'
+    script = (
+        'cd /\n'
+        f'"{sys.executable}" - <<\'PY\'\n'
+        'import json\n'
+        'from redres_cli.installed import executable, resolve_scenario\n'
+        'from redres_cli.launcher import node_executable\n'
+        "print(json.dumps({'sim': node_executable('redres_sim'),\n"
+        "                  'recorder': executable('redres_recorder', 'redres_recorder'),\n"
+        "                  'circular': str(resolve_scenario('circular')),\n"
+        "                  'linear': str(resolve_scenario('linear.yaml'))}))\n"
+        'PY\n')
+    info = json.loads(_in_sourced_bash(ws, env, script).strip().splitlines()[-1])
+    assert info['sim'] == str(install / 'redres_sim' / 'lib' / 'redres_sim' / 'redres_sim')
+    assert info['recorder'] == str(install / 'redres_recorder' / 'lib' / 'redres_recorder'
+                                   / 'redres_recorder')
+    share = install / 'redres_cli' / 'share' / 'redres_cli'
+    assert info['circular'] == str(share / 'config' / 'circular.yaml'), info
+    assert info['linear'] == str(share / 'config' / 'linear.yaml'), info
+    assert (share / 'config' / 'circular.yaml').read_text() == \
+        (REPO / 'config' / 'circular.yaml').read_text()
+    assert (share / 'launch' / 'redres.launch.py').is_file()

@@ -45,15 +45,25 @@ from pathlib import Path
 import numpy as np
 import pytest
 import rosutil
-from nodeharness import (Harness, clock, diag_status, final_plant_facts, held_rows,
-                         joint_state, node_params_file, read_stats, reference, runs_of,
-                         start_node)
+from nodeharness import (
+    Harness,
+    clock,
+    diag_status,
+    final_plant_facts,
+    held_rows,
+    joint_state,
+    node_params_file,
+    read_stats,
+    reference,
+    runs_of,
+    start_node,
+)
+from rosutil import BIN, REPO, Procs, domain, ros_env, wait_until
+
+import redres_bag as bagio
 from redres_core import topics as T
 from redres_core.errors import ExitCode
 from redres_core.verdict import FACTS_KEY, RunFacts, judge
-from rosutil import BIN, REPO, Procs, domain, ros_env, wait_until
-
-from redres_bag import bagio
 
 SCENARIO = REPO / "config" / "linear.yaml"
 MS = 1_000_000
@@ -277,7 +287,7 @@ def test_plant_never_integrates_a_bad_torque_and_times_out(tmp_path):
         assert len(states) == 1, "the plant stepped on a bad torque"
         for i in range(10):
             torque(i * MS, valid[i])
-            h.spin_until(lambda: len(states) >= i + 2, 10, f"state {i + 1}", check)
+            h.spin_until(lambda i=i: len(states) >= i + 2, 10, f"state {i + 1}", check)
             if i == 0:
                 torque(0, [100.0, 100.0, 100.0])                            # stale
         t_last = time.monotonic()

@@ -32,10 +32,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 import rosutil
-from redres_core import topics as T
 from rosutil import BIN, PYTHON, REPO, Procs, wait_until
 
-from redres_bag import bagio
+import redres_bag as bagio
+from redres_core import topics as T
 
 SCENARIO = REPO / "config" / "linear.yaml"
 NODES = ("redres_traj", "redres_controller", "redres_sim")

@@ -22,12 +22,12 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+import redres_bag as bagio
+from redres_cli.cli import main
 from redres_core import params as P
 from redres_core.model import robot_from_params
 from redres_core.sim import SimRun, run_headless
 from redres_core.traj import trajectory_from_params
-from redres_bag import bagio
-from redres_cli.cli import main
 
 CONFIG = Path(__file__).resolve().parents[1] / "config"
 LINEAR_NO_G = ("gravity:=false", "damping:=false")

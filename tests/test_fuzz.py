@@ -34,10 +34,14 @@ import numpy as np
 import pytest
 import rosutil
 from nodeharness import Harness, node_params_file, start_node
-from redres_core import topics as T
 from rosutil import BIN, REPO, Procs, domain, ros_env
 
+from redres_core import topics as T
+
 SCENARIO = REPO / "config" / "linear.yaml"
+#: simulated duration of the fuzzed run [s] and its plant steps at dt = 1 ms
+FUZZ_DURATION_S = 15.0
+FUZZ_STEPS = 15000
 NAMES = ["joint1", "joint2", "joint3"]
 NODES = ("redres_traj", "redres_controller", "redres_sim")
 
@@ -100,11 +104,11 @@ def test_param_set_refuses_hostile_values(tmp_path):
             for _, p in locals().get("running", []):
                 if p.poll() is None:
                     p.kill()
-        wrong = [(node, name, value, rc, err.strip()) for (node, name, value, why), rc, out,
+        wrong = [(node, name, value, rc, err.strip()) for (node, name, value, why), rc, _out,
                  err in results if rc != 2 or "Setting parameter failed: " not in err
                  or why not in err or "Traceback" in err]
         assert not wrong, "\n".join(map(str, wrong))
-        for n, child in nodes.items():
+        for child in nodes.values():
             assert child.poll() is None, child.logs()
         ok = cli("set", "/redres_controller", "k", "1.5")
         out, err = ok.communicate(timeout=60)
@@ -112,9 +116,9 @@ def test_param_set_refuses_hostile_values(tmp_path):
         get = cli("get", "/redres_controller", "k")
         out, _ = get.communicate(timeout=60)
         assert "Double value is: 1.5" in out, out
-        for n, child in nodes.items():
+        for child in nodes.values():
             assert procs.stop(child) == 0, child.logs()
-    for (node, name, value, why), rc, out, err in results:
+    for (node, name, value, _why), _rc, _out, err in results:
         print(f"  {node} {name} := {value}: {err.strip().splitlines()[-1]}")
 
 
@@ -283,6 +287,9 @@ class Fuzzer(threading.Thread):
             if name not in self.launch.procs:
                 continue              # not started yet
             rc = self.launch.procs[name].poll()
+            if rc == 0 and name != "recorder":
+                raise AssertionError(f"{name} ended before the fuzz did: the run "
+                                     f"({FUZZ_DURATION_S} s) was shorter than the fuzz")
             if rc is not None:
                 raise AssertionError(f"{name} died during the fuzz (rc {rc})")
 
@@ -316,7 +323,7 @@ class Fuzzer(threading.Thread):
             clients = {n: h.param_client(n) for n in NODES}
 
             def ask(node: str, method: Any, *args: Any) -> Any:
-                return h.call(method(*args), 6.0, again=lambda: method(*args),
+                return h.call(method(*args), 20.0, again=lambda: method(*args),
                               what=f"{node} {method.__name__}")
             self.timeline = [("harness", time.monotonic())]
             for n, c in clients.items():
@@ -431,7 +438,7 @@ class Fuzzer(threading.Thread):
 
 
 def _fuzz_launch_class():
-    from redres_bag.bagio import is_complete
+    from redres_bag import is_complete
     from redres_cli.launcher import PUBLISHER_OF, Launch, LaunchError
 
     class FuzzLaunch(Launch):
@@ -501,7 +508,9 @@ def test_fuzz_running_graph(tmp_path):
     saved_env = dict(os.environ)
     os.environ.pop("ROS_DOMAIN_ID", None)
     bag = tmp_path / "bag"
-    opts = LaunchOptions(scenario=SCENARIO, overrides=["duration:=5.0"], out=bag,
+    # 15 s of simulated time: long enough that the fuzz ends while the run goes, even with
+    # the machine loaded (the fuzz takes ~5 s quiet, ~15 s with two busy loops)
+    opts = LaunchOptions(scenario=SCENARIO, overrides=[f"duration:={FUZZ_DURATION_S}"], out=bag,
                          keep_logs=True, timeout=240)
     err = open(tmp_path / "launch.err", "w")
     launch = FuzzLaunch(opts, err=err)
@@ -512,7 +521,8 @@ def test_fuzz_running_graph(tmp_path):
     except LaunchError as exc:
         fz = launch.fuzzer
         raise AssertionError(f"seed {seed_value}: launch failed: {exc}\nfuzzer: "
-                             f"{fz and fz.error}\n{(tmp_path / 'launch.err').read_text()}")
+                             f"{fz and fz.error}\n{(tmp_path / 'launch.err').read_text()}"
+                             ) from exc
     finally:
         err.close()
         os.environ.clear()
@@ -534,7 +544,7 @@ def test_fuzz_running_graph(tmp_path):
     # and every torque of the run, in the bag (the count check proved it holds them all)
     from rosbags.highlevel import AnyReader
 
-    from redres_bag.bagio import decode_cdr
+    from redres_bag import decode_cdr
     own = dict(fz.own_torques_sent)
     controller_torques = 0
     with AnyReader([bag]) as reader:
@@ -548,10 +558,10 @@ def test_fuzz_running_graph(tmp_path):
             controller_torques += 1
             assert np.isfinite(m.effort).all(), m
     assert controller_torques == result.stats["redres_controller"]["published"][T.TORQUE]
-    assert controller_torques == 5001
+    assert controller_torques == FUZZ_STEPS + 1
     run = result.stats["redres_sim"]["run"]
-    assert run["complete"] and not run["diverged"] and run["steps"] == 5000, run
-    assert result.summary["steps"] == 5000, result.summary
+    assert run["complete"] and not run["diverged"] and run["steps"] == FUZZ_STEPS, run
+    assert result.summary["steps"] == FUZZ_STEPS, result.summary
     assert fz.published.get(T.CLOCK, 0) + fz.published.get(T.JOINT_STATES, 0) > 0
     dropped = {n: {k: v for k, v in result.stats[n]["dropped"].items() if v}
                for n in NODES}

@@ -34,7 +34,7 @@ def energy(q, v, gravity):
     px = py = vx = vy = 0.0          # position / velocity of the joint of link i
     for i in range(3):
         c, s = math.cos(th[i]), math.sin(th[i])
-        cx, cy = px + 0.5 * L[i] * c, py + 0.5 * L[i] * s
+        cy = py + 0.5 * L[i] * s
         cvx, cvy = vx - 0.5 * L[i] * s * om[i], vy + 0.5 * L[i] * c * om[i]
         kin += 0.5 * MASS[i] * (cvx**2 + cvy**2) + 0.5 * (MASS[i] * L[i]**2 / 12) * om[i]**2
         if gravity:
@@ -54,7 +54,8 @@ Q0 = np.array([0.3, -0.7, 1.1])
 V0 = np.array([2.0, -3.0, 4.0])        # fast, tumbling motion: the error is visible
 
 
-def drift(robot, name, dt, duration, gravity, tau=np.zeros(3)):
+def drift(robot, name, dt, duration, gravity, tau=None):
+    tau = np.zeros(3) if tau is None else tau
     step = get_integrator(name)
     q, v = Q0.copy(), V0.copy()
     e0 = energy(q, v, gravity) - tau @ q

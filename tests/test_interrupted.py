@@ -23,16 +23,16 @@ from typing import Any
 
 import pytest
 import rosutil
+from rosutil import BIN, REPO, Procs, ros_env, wait_until
+
+import redres_bag as bagio
+from redres_analysis.analysis import series_from_bag
+from redres_bag.headless import custom_data
+from redres_cli import cli
 from redres_core import sim
 from redres_core import topics as T
 from redres_core.params import load_scenario
 from redres_core.verdict import FACTS_KEY, RunFacts
-from rosutil import BIN, REPO, Procs, ros_env, wait_until
-
-from redres_bag import bagio
-from redres_cli import cli
-from redres_analysis.analysis import series_from_bag
-from redres_bag.headless import custom_data
 
 LINEAR = REPO / "config" / "linear.yaml"
 STOP_AT_NS = 250_000_000          # the headless "SIGINT" lands when this step is sampled

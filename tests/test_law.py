@@ -11,15 +11,23 @@ Run with ``-s`` to see the mpmath error table of the weighted pseudoinverse.
 from __future__ import annotations
 
 import math
+from typing import Any
 
-import mpmath as mp
 import numpy as np
 import pytest
 
+from redres_core import exact
 from redres_core import params as rparams
 from redres_core.errors import LawError
-from redres_core.law import (Controller, LawConfig, Reference, compute_torque, eig_sym,
-                             matrix_power_sym, weighted_pinv)
+from redres_core.law import (
+    Controller,
+    LawConfig,
+    Reference,
+    compute_torque,
+    eig_sym,
+    matrix_power_sym,
+    weighted_pinv,
+)
 from redres_core.model import Robot, robot_from_params
 
 EPS = np.finfo(float).eps
@@ -127,7 +135,7 @@ def test_torque_is_the_weighted_minimum_norm_solution(robots, k, damping):
         scale = np.linalg.norm(M @ Wk, 2) * np.linalg.norm(out.tau - tau0)
         assert np.linalg.norm(grad) <= 1e-11 * scale
 
-        def H(tau):
+        def H(tau, tau0=tau0, Wk=Wk):
             d = tau - tau0
             return 0.5 * d @ Wk @ d
 
@@ -276,15 +284,15 @@ def test_weighted_pinv_literal_matches_formula(robots):
 # ----------------------------------------------------------------------------------
 # matrix_power_sym
 # ----------------------------------------------------------------------------------
-def mp_power(M: np.ndarray, p: float) -> mp.matrix:
-    with mp.workdps(60):
-        E, Q = mp.eigsy(mp.matrix(M.tolist()))
-        return Q * mp.diag([e ** mp.mpf(p) for e in E]) * Q.T
+MP60 = exact.context(60)
 
 
-def mp_rel_err(A: np.ndarray, R: mp.matrix) -> float:
-    with mp.workdps(60):
-        return float(mp.mnorm(mp.matrix(A.tolist()) - R, "f") / mp.mnorm(R, "f"))
+def mp_power(M: np.ndarray, p: float) -> Any:
+    return exact.power_sym(MP60, exact.matrix(MP60, M), p)
+
+
+def mp_rel_err(A: np.ndarray, R: Any) -> float:
+    return float(MP60.mnorm(exact.matrix(MP60, A) - R, "f") / MP60.mnorm(R, "f"))
 
 
 def test_matrix_power_sym_fractional_against_mpmath(robots):
@@ -340,40 +348,37 @@ def test_matrix_power_sym_integer_and_algebra(robots):
 MP_K = (-3.0, 0.0, 2.0, 20.0)
 
 
-def mpm(a: np.ndarray) -> mp.matrix:
-    return mp.matrix(np.atleast_2d(a).tolist()) if np.ndim(a) == 2 else mp.matrix(list(a))
+MP = exact.context(100)
 
 
-def mp_weighted_pinv(J: np.ndarray, M: np.ndarray, k: float):
+def mpm(a: np.ndarray) -> Any:
+    return exact.matrix(MP, a)
+
+
+def mp_weighted_pinv(J: np.ndarray, M: np.ndarray, k: float) -> tuple[Any, Any]:
     """J# = M^(k-2) J^T (J M^(k-2) J^T)^-1 and cond(G), exactly from the float64 J, M."""
-    Mm, Jm = mpm(M), mpm(J)
-    E, Q = mp.eigsy(Mm)
-    W = Q * mp.diag([e ** (mp.mpf(k) - 2) for e in E]) * Q.T
-    G = Jm * W * Jm.T
-    ev = sorted(mp.eigsy(G)[0])
-    return W * Jm.T * G ** -1, ev[-1] / ev[0]
+    Js, G = exact.weighted_pinv(MP, mpm(J), mpm(M), k)
+    ev = sorted(MP.eigsy(G)[0])
+    return Js, ev[-1] / ev[0]
 
 
-def mp_law(terms, v, ref: Reference, cfg: LawConfig) -> mp.matrix:
-    """The seed's final law, term by term, in mpmath:
-    tau = M J# (rdd - J'v + J M^-1 n) + M (I - J# J) M^-1 tau0."""
+def mp_law(terms, v, ref: Reference, cfg: LawConfig) -> Any:
+    """The seed's final law, every term in 100 digits:
+    tau = M (y + J# (b - J y)), b = rdd - J'v + J M^-1 n, y = -kd_null v (damping on)."""
     M, J = mpm(terms.M), mpm(terms.J)
     Js, _ = mp_weighted_pinv(terms.J, terms.M, cfg.k)
     vv = mpm(v)
-    rdd = (mpm(ref.rd_ddot) + mp.diag(list(cfg.kd)) * (mpm(ref.rd_dot) - J * vv)
-           + mp.diag(list(cfg.kp)) * (mpm(ref.rd) - mpm(terms.r)))
-    Minv = M ** -1
-    tau = M * Js * (rdd - mpm(terms.dJv) + J * Minv * mpm(terms.nle))
-    if cfg.damping:
-        tau0 = -M * mp.diag(list(cfg.kd_null)) * vv
-        tau = tau + M * (mp.eye(3) - Js * J) * Minv * tau0
-    return tau
+    rdd = (mpm(ref.rd_ddot) + MP.diag(list(cfg.kd)) * (mpm(ref.rd_dot) - J * vv)
+           + MP.diag(list(cfg.kp)) * (mpm(ref.rd) - mpm(terms.r)))
+    b = rdd - mpm(terms.dJv) + J * MP.inverse(M) * mpm(terms.nle)
+    y = -(MP.diag(list(cfg.kd_null)) * vv) if cfg.damping else MP.zeros(3, 1)
+    return exact.law_torque(M, J, Js, b, y)
 
 
-def mp_rel(A: np.ndarray, R: mp.matrix) -> float:
+def mp_rel(A: np.ndarray, R: Any) -> float:
     if not np.isfinite(A).all():
         return math.nan
-    return float(mp.mnorm(mpm(A) - R, "f") / mp.mnorm(R, "f"))
+    return float(MP.mnorm(mpm(A) - R, "f") / MP.mnorm(R, "f"))
 
 
 def test_against_mpmath_reference(robots):
@@ -382,27 +387,26 @@ def test_against_mpmath_reference(robots):
     configs = [("seed linear q0", SEED_Q0S[0]), ("seed circle q0", SEED_Q0S[1])]
     configs += [(f"random {i}", rng.uniform(-math.pi, math.pi, 3)) for i in range(4)]
     rows = []
-    with mp.workdps(100):
-        for name, q in configs:
-            M, J = robot.M(q), robot.jacobian(q)
-            v = rng.normal(0.0, 1.0, 3)
-            terms = robot.terms(q, v)
-            ref = random_ref(terms.r, rng)
-            kappa_J, kappa_M = np.linalg.cond(J), np.linalg.cond(M)
-            for k in MP_K:
-                R, cond_mp = mp_weighted_pinv(J, M, k)
-                rob = weighted_pinv(J, M, k, method="robust")
-                lit = weighted_pinv(J, M, k, method="literal")
-                e_rob, e_lit = mp_rel(rob.J_sharp, R), mp_rel(lit.J_sharp, R)
-                cfg = LawConfig(k=k, damping=True)
-                tau_ref = mp_law(terms, v, ref, cfg)
-                t_rob = mp_rel(compute_torque(terms, v, ref, cfg).tau, tau_ref)
-                t_lit = mp_rel(compute_torque(terms, v, ref,
-                                              LawConfig(k=k, pinv="literal")).tau, tau_ref)
-                rows.append(dict(name=name, q=q, k=k, cond=float(cond_mp),
-                                 cond_code=rob.cond, kJ=kappa_J, kM=kappa_M, e_rob=e_rob,
-                                 e_lit=e_lit,
-                                 t_rob=t_rob, t_lit=t_lit))
+    for name, q in configs:
+        M, J = robot.M(q), robot.jacobian(q)
+        v = rng.normal(0.0, 1.0, 3)
+        terms = robot.terms(q, v)
+        ref = random_ref(terms.r, rng)
+        kappa_J, kappa_M = np.linalg.cond(J), np.linalg.cond(M)
+        for k in MP_K:
+            R, cond_mp = mp_weighted_pinv(J, M, k)
+            rob = weighted_pinv(J, M, k, method="robust")
+            lit = weighted_pinv(J, M, k, method="literal")
+            e_rob, e_lit = mp_rel(rob.J_sharp, R), mp_rel(lit.J_sharp, R)
+            cfg = LawConfig(k=k, damping=True)
+            tau_ref = mp_law(terms, v, ref, cfg)
+            t_rob = mp_rel(compute_torque(terms, v, ref, cfg).tau, tau_ref)
+            t_lit = mp_rel(compute_torque(terms, v, ref,
+                                          LawConfig(k=k, pinv="literal")).tau, tau_ref)
+            rows.append(dict(name=name, q=q, k=k, cond=float(cond_mp),
+                             cond_code=rob.cond, kJ=kappa_J, kM=kappa_M, e_rob=e_rob,
+                             e_lit=e_lit,
+                             t_rob=t_rob, t_lit=t_lit))
 
     print("\n\nWeighted pseudoinverse J# vs mpmath (100 digits), relative Frobenius error;"
           "\ntau: full law (gravity on, damping on) vs the seed's formula in mpmath.")
@@ -515,3 +519,73 @@ def test_controller_step_equals_compute_torque(robots):
     a = ctrl.step(q, v, ref)
     b = compute_torque(robot.terms(q, v), v, ref, LawConfig(k=0.5))
     assert np.array_equal(a.tau, b.tau)
+
+
+# ----------------------------------------------------------------------------------
+# one body per formula: the pieces both paths call, against the formulas written here
+# ----------------------------------------------------------------------------------
+def _pieces():
+    from redres_core import _kernels
+    both = [_kernels]                                        # compiled (if numba is on)
+    plain = type("Plain", (), {n: staticmethod(_kernels.plain(getattr(_kernels, n)))
+                               for n in ("task_pd", "rhs", "null_space_acc", "torque")})
+    return both + [plain]
+
+
+@pytest.mark.parametrize("pieces", _pieces(), ids=["kernel", "plain"])
+def test_law_pieces_match_the_formulas(robots, pieces):
+    for q, v, rng in random_states(6, seed=71):
+        terms = robots[True].terms(q, v)
+        M, J, n = terms.M, terms.J, terms.nle
+        ref = random_ref(terms.r, rng)
+        kp, kd, kdn = rng.uniform(1, 500, 2), rng.uniform(1, 50, 2), rng.uniform(1, 50, 3)
+        rdd = (ref.rd_ddot + np.diag(kd) @ (ref.rd_dot - J @ v)
+               + np.diag(kp) @ (ref.rd - terms.r))
+        got = pieces.task_pd(ref.rd, ref.rd_dot, ref.rd_ddot, terms.r, J, v, kp, kd)
+        np.testing.assert_allclose(got, rdd, rtol=1e-13, atol=1e-12)
+        w, U = np.linalg.eigh(M)
+        b = rdd - terms.dJv + J @ np.linalg.solve(M, n)
+        np.testing.assert_allclose(pieces.rhs(rdd, terms.dJv, J, n, w, U), b,
+                                   rtol=1e-12, atol=1e-10)
+        tau0 = -M @ np.diag(kdn) @ v
+        y = pieces.null_space_acc(kdn, v)
+        np.testing.assert_allclose(y, np.linalg.solve(M, tau0), rtol=1e-10, atol=1e-10)
+        Js = np.linalg.pinv(J)                         # any right inverse of J will do
+        want = M @ Js @ b + M @ (np.eye(3) - Js @ J) @ np.linalg.solve(M, tau0)
+        np.testing.assert_allclose(pieces.torque(M, Js, J, b, y, True), want,
+                                   rtol=1e-10, atol=1e-9)
+        np.testing.assert_allclose(pieces.torque(M, Js, J, b, y, False), M @ Js @ b,
+                                   rtol=1e-12, atol=1e-10)
+
+
+def test_literal_path_runs_the_kernel_pieces(robots, monkeypatch):
+    """The literal path calls the shared pieces: break one and its torque changes."""
+    from redres_core import law
+    q, v = SEED_Q0S[0], np.array([0.3, -0.2, 0.1])
+    terms = robots[True].terms(q, v)
+    ref = Reference(rd=terms.r + 0.01, rd_dot=np.zeros(2), rd_ddot=np.zeros(2))
+    cfg = LawConfig(k=1.0, pinv="literal")
+    before = compute_torque(terms, v, ref, cfg).tau
+    monkeypatch.setattr(law, "_null_space_acc", lambda kd_null, v: 0.0 * v)
+    after = compute_torque(terms, v, ref, cfg).tau
+    assert not np.allclose(before, after)
+    off = compute_torque(terms, v, ref, LawConfig(k=1.0, pinv="literal", damping=False))
+    np.testing.assert_allclose(after, off.tau, rtol=1e-12, atol=1e-12)
+
+
+def test_lawconfig_is_the_schema_runtime_controller_params():
+    import dataclasses
+
+    from redres_core.sim import RUNTIME_CONTROLLER_PARAMS
+    runtime = [s.name for s in rparams.SCHEMA_LIST
+               if "redres_controller" in s.nodes and not s.read_only]
+    assert list(RUNTIME_CONTROLLER_PARAMS) == runtime
+    assert [f.name for f in dataclasses.fields(LawConfig)] == runtime
+    cfg, ref = LawConfig(), rparams.defaults()
+    for name in runtime:
+        got = getattr(cfg, name)
+        assert (list(got) if isinstance(got, np.ndarray) else got) == ref[name], name
+    partial = LawConfig.from_params({"k": 0.5, "kd": [1.0, 2.0]})
+    assert partial.k == 0.5 and list(partial.kd) == [1.0, 2.0]
+    assert list(partial.kp) == ref["kp"] and partial.pinv == ref["pinv"]
+    assert "pinv" in runtime and "gravity" not in runtime and "mode" not in runtime

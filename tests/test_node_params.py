@@ -17,6 +17,7 @@ def controller():
     ctx = Context()
     rclpy.init(args=[], context=ctx, domain_id=118)
     import rclpy.node as rnode
+
     from redres_controller import controller_node
 
     original = rnode.Node.__init__

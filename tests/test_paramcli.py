@@ -21,8 +21,9 @@ import textwrap
 
 import pytest
 import rosutil
-from redres_core.errors import ExitCode
 from rosutil import BIN, Procs, domain, python_child, ros_env, wait_until
+
+from redres_core.errors import ExitCode
 
 STUB = textwrap.dedent("""
     import math, signal, sys

@@ -339,3 +339,35 @@ def test_coerce_bool_is_not_a_number_and_int_is_a_double():
     assert P.coerce("kp", (1, 2)) == [1.0, 2.0]
     with pytest.raises(ConfigError):
         P.coerce("damping", 1)
+
+
+# inf/nan spellings: rcl reads .inf/.Inf/.INF (signed) and, through strtod, inf/nan in any
+# case as doubles; redres reads every sign/dot/case spelling as the number it spells, so
+# the error names the parameter and says "must be finite" (never a bare ValueError)
+@pytest.mark.parametrize("raw, want", [
+    ("-.iNf", -math.inf), ("+.iNf", math.inf), (".iNf", math.inf), ("-.INF", -math.inf),
+    ("+.inf", math.inf), ("-INF", -math.inf), ("+Inf", math.inf), ("-.nAn", math.nan),
+    (".NAN", math.nan), (" -.iNf ", -math.inf),
+])
+def test_every_nonfinite_spelling_is_refused_as_not_finite(raw, want):
+    with pytest.raises(ConfigError) as err:
+        P.parse_override(f"k:={raw}")
+    assert err.value.name == "k"
+    assert str(err.value) == f"parameter 'k' must be finite, got {want!r}"
+
+
+@pytest.mark.parametrize("raw", ["-..inf", "--inf", ".infx", "x.inf", "-.in", "'-inf'",
+                                 '"nan"', "-.i nf"])
+def test_text_that_only_resembles_inf_is_not_a_number(raw):
+    """Quoted (a string to YAML and to rcl) or misspelt: 'must be a number'."""
+    with pytest.raises(ConfigError) as err:
+        P.parse_override(f"k:={raw}")
+    assert err.value.name == "k"
+    assert "must be a number" in str(err.value)
+
+
+def test_a_string_parameter_keeps_text_that_resembles_inf():
+    assert P.parse_override("robot.ee_frame:=-.iNfx") == ("robot.ee_frame", "-.iNfx")
+    assert P.parse_override("robot.ee_frame:='-.iNf'") == ("robot.ee_frame", "-.iNf")
+    with pytest.raises(ConfigError, match="'robot.ee_frame' must be a string"):
+        P.parse_override("robot.ee_frame:=-.iNf")

@@ -19,10 +19,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from redres_bag.headless import write_sim_bag
+from redres_cli.domains import try_lease
 from redres_core.params import load_scenario
 from redres_core.sim import run_headless
-from redres_cli.domains import try_lease
-from redres_bag.headless import write_sim_bag
 
 REPO = Path(__file__).resolve().parents[1]
 BIN = Path(sys.executable).parent
@@ -221,12 +221,11 @@ def test_play_bad_bag_is_a_one_line_error(tmp_path, capsys):
 
 
 def test_schedule_and_synthesized_clock(short_bag):
-    from redres_cli.cmd_play import (CLOCK_TOPIC, load_messages, wall_offsets,
-                                       with_synthesized_clock)
+    from redres_cli.cmd_play import CLOCK_TOPIC, load_messages, wall_offsets, with_synthesized_clock
 
     run, bag = short_bag
-    msgs = load_messages(bag)
-    assert not msgs.clock_synthesized
+    msgs, synthesized = load_messages(bag)
+    assert not synthesized
     assert msgs.counts()["/joint_states"] == 301
     times = [m[0] for m in msgs.messages]
     assert times == sorted(times)
@@ -241,8 +240,26 @@ def test_schedule_and_synthesized_clock(short_bag):
     assert synth[0][1] == CLOCK_TOPIC
 
 
+def test_bag_without_clock_gets_one_per_log_time(tmp_path):
+    import redres_bag
+    from redres_cli.cmd_play import CLOCK_TOPIC, CLOCK_TYPE, load_messages
+
+    bag = tmp_path / "noclock"
+    with redres_bag.BagWriter(bag, custom_data={}) as w:
+        w.add_topic("/joint_states", "sensor_msgs/msg/JointState")
+        for t in (0, 0, 2_000_000):
+            w.write("/joint_states", t, redres_bag.joint_state(t, ["a"], [1.0], [2.0], [3.0]))
+    msgs, synthesized = load_messages(bag / "noclock_0.mcap")
+    assert synthesized and msgs.topics[CLOCK_TOPIC] == (CLOCK_TYPE, "")
+    assert [(t, topic) for t, topic, _ in msgs.messages] == [
+        (0, CLOCK_TOPIC), (0, "/joint_states"), (0, "/joint_states"),
+        (2_000_000, CLOCK_TOPIC), (2_000_000, "/joint_states")]
+    clock = redres_bag.decode_cdr(msgs.messages[3][2], CLOCK_TYPE).clock
+    assert (clock.sec, clock.nanosec) == (0, 2_000_000)
+
+
 def test_clock_cdr_decodes():
-    from redres_bag.bagio import decode_cdr
+    from redres_bag import decode_cdr
     from redres_cli.cmd_play import CLOCK_TYPE, clock_cdr
 
     msg = decode_cdr(clock_cdr(1_234_567_890), CLOCK_TYPE)
@@ -252,7 +269,7 @@ def test_clock_cdr_decodes():
 def test_qos_from_recorded_profile():
     from rclpy.qos import DurabilityPolicy, HistoryPolicy, ReliabilityPolicy
 
-    from redres_bag.bagio import REDRES_QOS_PROFILES, qos_profiles_yaml
+    from redres_bag import REDRES_QOS_PROFILES, qos_profiles_yaml
     from redres_cli.cmd_play import qos_from_yaml
 
     q = qos_from_yaml(REDRES_QOS_PROFILES)

@@ -30,12 +30,12 @@ from typing import Any
 import pytest
 import rosutil
 from nodeharness import final_plant_facts, held_rows, plant_facts_records, runs_of
+from rosutil import BIN, REPO, Procs, ros_env, wait_until
+
+import redres_bag as bagio
 from redres_core import topics as T
 from redres_core.errors import ExitCode
 from redres_core.verdict import judge
-from rosutil import BIN, REPO, Procs, ros_env, wait_until
-
-from redres_bag import bagio
 
 SCENARIO = REPO / "config" / "linear.yaml"
 DT, WATCHDOG, DURATION = 1e-4, 1e-4, 0.2

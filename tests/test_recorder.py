@@ -14,11 +14,11 @@ import time
 
 import numpy as np
 import pytest
-from redres_core import topics as T
 from rosutil import PYTHON, Procs, domain, python_child, ros_env, wait_until
 
-from redres_bag import bagio
-from redres_recorder.recorder import stamp_ns
+import redres_bag as bagio
+from redres_core import topics as T
+from redres_recorder.recorder import RECORDED_TYPES, ROSOUT, stamp_ns
 
 N = 200
 
@@ -101,18 +101,21 @@ PUBLISHER = textwrap.dedent("""
 
 def test_stamp_is_first_in_every_contract_type():
     """The first 8 bytes after the CDR header are int32 sec + uint32 nanosec, for every
-    type the recorder records (header.stamp, Clock.clock, ParameterEvent.stamp)."""
+    type the recorder records (header.stamp, Clock.clock, ParameterEvent.stamp,
+    Log.stamp of /rosout)."""
     from rclpy.serialization import serialize_message
 
     from redres_recorder.recorder import message_class
 
-    for topic, msgtype in T.TOPIC_TYPES.items():
+    assert RECORDED_TYPES[ROSOUT] == "rcl_interfaces/msg/Log"
+    assert set(RECORDED_TYPES) == set(T.TOPIC_TYPES) | {ROSOUT}
+    for topic, msgtype in RECORDED_TYPES.items():
         msg = message_class(msgtype)()
         stamp = msg.header.stamp if hasattr(msg, "header") else (
             msg.clock if hasattr(msg, "clock") else msg.stamp)
         stamp.sec, stamp.nanosec = 12, 345_678_901
         if hasattr(msg, "name"):
-            msg.name = ["joint1"]
+            msg.name = ["joint1"] if isinstance(msg.name, list) else "node"
         data = serialize_message(msg)
         assert stamp_ns(data) == 12_345_678_901, (topic, msgtype)
     with pytest.raises(ValueError):
@@ -173,7 +176,7 @@ def test_records_tiny_graph(tmp_path):
     from rosbags.highlevel import AnyReader
 
     with AnyReader([bag]) as reader:
-        assert {c.topic for c in reader.connections} == set(T.TOPIC_TYPES)
+        assert {c.topic for c in reader.connections} == set(RECORDED_TYPES)
         n = 0
         for conn, t_log, raw in reader.messages():
             if conn.topic == T.DIAGNOSTICS:
@@ -249,10 +252,9 @@ def test_sigkill_keeps_flushed_data(tmp_path):
 def test_recorder_in_process(tmp_path):
     """`Recorder` is importable and usable in-process (own context, `Recorder.spin_once`)."""
     import rclpy
+    from rclpy.executors import SingleThreadedExecutor
     from rclpy.node import Node
     from rosgraph_msgs.msg import Clock
-
-    from rclpy.executors import SingleThreadedExecutor
 
     from redres_recorder.recorder import Recorder
 
@@ -262,8 +264,7 @@ def test_recorder_in_process(tmp_path):
         try:
             rec = Recorder(tmp_path / "bag", {"redres.scenario": "inproc"}, context=ctx,
                            topic_types={T.CLOCK: T.TOPIC_TYPES[T.CLOCK]})
-            from rclpy.qos import (DurabilityPolicy, HistoryPolicy, QoSProfile,
-                                   ReliabilityPolicy)
+            from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
             node = Node("inproc_pub", context=ctx)
             pub = node.create_publisher(Clock, T.CLOCK, QoSProfile(

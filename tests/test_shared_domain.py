@@ -24,11 +24,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 import rosutil
-from redres_core import topics as T
-from redres_core.errors import ExitCode
 from rosutil import BIN, PYTHON, REPO, Procs, domain, ros_env, wait_until
 
-from redres_bag import bagio
+import redres_bag as bagio
+from redres_core import topics as T
+from redres_core.errors import ExitCode
 
 pytestmark = pytest.mark.skipif(not rosutil.have_node_executables(),
                                 reason="node executables not installed yet")

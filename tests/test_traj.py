@@ -17,8 +17,15 @@ from redres_core import params as rparams
 from redres_core.errors import ConfigError
 from redres_core.model import robot_from_params
 from redres_core.topics import ns_to_s
-from redres_core.traj import (CircularPath, CubicTiming, HoldPath, LinearPath, Trajectory,
-                              path_from_params, trajectory_from_params)
+from redres_core.traj import (
+    CircularPath,
+    CubicTiming,
+    HoldPath,
+    LinearPath,
+    Trajectory,
+    path_from_params,
+    trajectory_from_params,
+)
 
 CONFIG = Path(__file__).resolve().parents[1] / "config"
 

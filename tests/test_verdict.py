@@ -17,10 +17,10 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+
 from redres_core.params import load_scenario
 from redres_core.sim import run_headless
-from redres_core.verdict import (FACTS_KEY, OUTCOMES, RunFacts, judge, tolerances,
-                                 verdict_fields)
+from redres_core.verdict import FACTS_KEY, OUTCOMES, RunFacts, judge, tolerances, verdict_fields
 
 LINEAR = Path(__file__).resolve().parents[1] / "config" / "linear.yaml"
 

@@ -9,12 +9,14 @@ data_files = [
     ('share/ament_index/resource_index/packages', ['resource/' + package_name]),
     ('share/' + package_name, ['package.xml']),
 ]
-# Package defaults, if any: config/*.yaml -> share/<pkg>/config
+# The scenario files (config/ links to the repository's config/) -> share/<pkg>/config
 _here = os.path.dirname(os.path.abspath(__file__))
 _config = sorted(os.path.relpath(p, _here)
                  for p in glob(os.path.join(_here, 'config', '*.yaml')))
 if _config:
     data_files.append(('share/' + package_name + '/config', _config))
+# the Python launch file for a full install (ros2 launch redres_cli redres.launch.py)
+data_files.append(('share/' + package_name + '/launch', ['launch/redres.launch.py']))
 
 setup(
     name=package_name,

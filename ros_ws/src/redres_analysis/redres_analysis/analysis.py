@@ -1,6 +1,6 @@
 r"""Analysis of one run: the arrays of a bag (or a headless run) and their metrics.
 
-:func:`series_from_bag` turns a :class:`redres_bag.bagio.BagData` into a
+:func:`series_from_bag` turns a :class:`redres_bag.BagData` into a
 :class:`RunSeries`: one row per ``/redres/torque`` message (sorted by stamp, one per
 stamp), every other topic taken at the same stamps. The robot model is rebuilt from the
 bag's ``redres.params`` with :mod:`redres_core` to recompute whatever the bag lacks
@@ -35,6 +35,9 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+
+from redres_analysis.bagverdict import facts_of_bag
+from redres_bag import BagData, BagFormatError
 from redres_core import topics as T
 from redres_core.errors import RedresError
 from redres_core.metrics import METRIC_KEYS, summarize
@@ -42,9 +45,6 @@ from redres_core.model import Robot, robot_from_params
 from redres_core.params import ParamValue, parse_params_text, resolve
 from redres_core.sim import RUNTIME_CONTROLLER_PARAMS, SimRun
 from redres_core.verdict import RunFacts, Verdict, judge, verdict_fields
-
-from redres_bag.bagio import BagData, BagFormatError
-from redres_analysis.bagverdict import facts_of_bag
 
 __all__ = [
     "EXTRA_METRIC_KEYS",
@@ -54,6 +54,7 @@ __all__ = [
     "metrics",
     "null_space_speeds",
     "params_from_yaml",
+    "run_summary",
     "segments",
     "series_from_bag",
     "series_from_run",
@@ -559,19 +560,22 @@ def null_space_speeds(series: RunSeries, rows: slice = slice(None)) -> np.ndarra
     return out
 
 
-def metrics(series: RunSeries, rows: slice = slice(None)) -> dict[str, Any]:
-    """Metrics of rows ``rows`` of a run.
-
-    The keys of :data:`redres_core.metrics.METRIC_KEYS` (computed with
-    :func:`redres_core.metrics.summarize`; ``diverged`` only where the rows include the
-    run's last one) plus ``null_space_speed_max`` and ``null_space_speed_rms`` [rad/s].
-    """
+def run_summary(series: RunSeries, rows: slice = slice(None)) -> dict[str, Any]:
+    """The keys of :data:`redres_core.metrics.METRIC_KEYS` of rows ``rows`` of a run
+    (:func:`redres_core.metrics.summarize`, as ``redres sim``; ``diverged`` only where the
+    rows include the run's last one)."""
     n = len(series)
     start, stop, _ = rows.indices(n)
     last = stop >= n and stop > start
-    out = summarize(series.t[rows], series.tau[rows], series.task_error[rows],
-                    series.v[rows], series.cond[rows],
-                    diverged=bool(series.diverged and last))
+    return summarize(series.t[rows], series.tau[rows], series.task_error[rows],
+                     series.v[rows], series.cond[rows],
+                     diverged=bool(series.diverged and last))
+
+
+def metrics(series: RunSeries, rows: slice = slice(None)) -> dict[str, Any]:
+    """Metrics of rows ``rows`` of a run: :func:`run_summary` plus
+    ``null_space_speed_max`` and ``null_space_speed_rms`` [rad/s]."""
+    out = run_summary(series, rows)
     ns = null_space_speeds(series, rows)
     finite = ns[np.isfinite(ns)]
     out["null_space_speed_max"] = float(finite.max()) if finite.size else math.nan

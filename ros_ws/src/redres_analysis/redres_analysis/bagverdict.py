@@ -22,16 +22,15 @@ from __future__ import annotations
 from typing import Any
 
 import numpy as np
+
+from redres_bag import BagData, BagFormatError
 from redres_core import topics as T
 from redres_core.errors import RedresError
 from redres_core.params import NODE_SIM, ParamValue, parse_params_text, resolve
 from redres_core.verdict import FACTS_KEY, RunFacts, Verdict, judge, tolerances
 
-from redres_bag.bagio import BagData, BagFormatError
-
-#: custom_data key of the recorder's count of messages from outside the launch
-#: (redres_core.topics.META_FOREIGN once it is there).
-META_FOREIGN: str = getattr(T, "META_FOREIGN", "redres.foreign_messages")
+#: custom_data key of the recorder's count of messages from outside the launch.
+META_FOREIGN: str = T.META_FOREIGN
 
 __all__ = ["META_FOREIGN", "bag_params", "facts_of_bag", "planned_steps", "plant_facts",
            "verdict_of_bag"]

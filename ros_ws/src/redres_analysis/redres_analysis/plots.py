@@ -8,10 +8,10 @@ lines annotated with the new value (``k = 1``). Save with :func:`save` (PNG, mod
 
 from __future__ import annotations
 
-from collections.abc import Sequence
 import math
-from pathlib import Path
 import textwrap
+from collections.abc import Sequence
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -187,8 +187,14 @@ def _log_labels(ax: Axes, values: np.ndarray) -> None:
     Under one decade, matplotlib would label one or two ticks: use 4-7 plain-number
     ticks instead; under ~2 decades label the minor ticks too; else the defaults.
     """
-    from matplotlib.ticker import (FixedLocator, FuncFormatter, LogFormatterSciNotation,
-                                   MaxNLocator, NullFormatter, NullLocator)
+    from matplotlib.ticker import (
+        FixedLocator,
+        FuncFormatter,
+        LogFormatterSciNotation,
+        MaxNLocator,
+        NullFormatter,
+        NullLocator,
+    )
 
     y = values[np.isfinite(values) & (values > 0)]
     if not y.size:

@@ -1,4 +1,4 @@
-"""Bag paths and the recording of a headless run with the ROS graph's topic contract.
+"""The recording of a headless run with the ROS graph's topic contract.
 
 A headless :class:`redres_core.sim.SimRun` is written as the very messages the ROS graph
 publishes (docs/design.md), so that one analysis path serves both; that includes the
@@ -9,59 +9,22 @@ JSON under :data:`redres_core.verdict.FACTS_KEY`, from which every tool takes th
 
 from __future__ import annotations
 
-import datetime as _dt
-import os
 import shutil
 from collections.abc import Mapping
 from pathlib import Path
 
-from redres_core import topics
+from redres_bag.messages import clock, diagnostic_array, joint_state, parameter_event, reference
+from redres_bag.paths import check_bag_target
+from redres_bag.writer import BagWriter
+from redres_core import __version__, topics
 from redres_core.params import NODE_SIM, ParamValue, to_params_yaml
 from redres_core.sim import SimRun
 from redres_core.verdict import FACTS_KEY
 
-from redres_core import __version__
-from redres_core.errors import RedresError
-
-from redres_bag import bagio
-
-DEFAULT_BAG_ROOT = Path("bags")
 #: ``hardware_id`` of every redres DiagnosticStatus (redres_ros.common.HARDWARE_ID)
 HARDWARE_ID = "redres"
 #: DiagnosticStatus levels
 _OK, _WARN, _ERROR = 0, 1, 2
-
-
-def default_bag_path(scenario: str, *, root: Path = DEFAULT_BAG_ROOT,
-                     now: _dt.datetime | None = None) -> Path:
-    """``bags/<YYYYmmdd-HHMMSS>_<scenario>``, with a numeric suffix if that exists."""
-    stamp = (now or _dt.datetime.now()).strftime("%Y%m%d-%H%M%S")
-    base = root / f"{stamp}_{scenario}"
-    path, n = base, 1
-    while path.exists() or path.with_name(f".{path.name}.partial").exists():
-        n += 1
-        path = base.with_name(f"{base.name}_{n}")
-    return path
-
-
-def check_bag_target(path: Path) -> None:
-    """Fail early if ``path`` exists or its parent cannot take a new bag.
-
-    Raises:
-        RedresError: naming the path and the reason.
-    """
-    if path.exists():
-        raise RedresError(f"bag '{path}' already exists; refusing to overwrite it")
-    parent = path.parent
-    try:
-        parent.mkdir(parents=True, exist_ok=True)
-    except OSError as err:
-        raise RedresError(f"cannot create bag folder '{parent}': {err.strerror}") from err
-    if not os.access(parent, os.W_OK | os.X_OK):
-        raise RedresError(f"bag folder '{parent}' is not writable")
-    free = shutil.disk_usage(parent).free
-    if free < 16 * 2**20:
-        raise RedresError(f"bag folder '{parent}' has only {free // 1024} KiB free")
 
 
 def custom_data(params: Mapping[str, ParamValue], scenario: str,
@@ -77,7 +40,7 @@ def custom_data(params: Mapping[str, ParamValue], scenario: str,
 
 def final_status(run: SimRun) -> tuple[int, str, str, dict[str, str]]:
     """The plant's final ``/diagnostics`` status of a headless run, as
-    :func:`redres_bag.bagio.diagnostic_array` takes it: ``(level, name, message,
+    :func:`redres_bag.messages.diagnostic_array` takes it: ``(level, name, message,
     values)`` with ``values[FACTS_KEY] = run.facts.to_json()``."""
     f = run.facts
     if f.diverged:
@@ -113,7 +76,7 @@ def write_sim_bag(run: SimRun, path: Path, *, scenario: str) -> Path:
     robust = run.params["pinv"] == "robust"
     changes = list(run.changes)
     try:
-        with bagio.BagWriter(tmp, custom_data=custom_data(run.params, scenario, "sim"),
+        with BagWriter(tmp, custom_data=custom_data(run.params, scenario, "sim"),
                              flush_interval_s=None) as writer:
             for topic in topics.STEP_TOPICS + (topics.PARAMETER_EVENTS, topics.DIAGNOSTICS):
                 writer.add_topic(topic, topics.TOPIC_TYPES[topic])
@@ -121,28 +84,28 @@ def write_sim_bag(run: SimRun, path: Path, *, scenario: str) -> Path:
                 t = int(run.t_ns[i])
                 while changes and changes[0].t_ns <= t:
                     change = changes.pop(0)
-                    writer.write(topics.PARAMETER_EVENTS, t, bagio.parameter_event(
+                    writer.write(topics.PARAMETER_EVENTS, t, parameter_event(
                         t, "/redres_controller", {change.name: change.value}))
                     if change.name == "damping":
                         damping = bool(change.value)
                     elif change.name == "pinv":
                         robust = change.value == "robust"
-                writer.write(topics.CLOCK, t, bagio.clock(t))
-                writer.write(topics.JOINT_STATES, t, bagio.joint_state(
+                writer.write(topics.CLOCK, t, clock(t))
+                writer.write(topics.JOINT_STATES, t, joint_state(
                     t, joints, run.q[i], run.v[i], run.applied[i]))
-                writer.write(topics.REFERENCE, t, bagio.reference(
+                writer.write(topics.REFERENCE, t, reference(
                     t, run.rd[i], run.rd_dot[i], run.rd_ddot[i], float(run.s[i]),
                     float(run.sdot[i])))
-                writer.write(topics.TORQUE, t, bagio.joint_state(
+                writer.write(topics.TORQUE, t, joint_state(
                     t, joints, run.q[i], run.v[i], run.tau[i]))
                 values = topics.controller_state_values(
                     k=run.k[i], cond=run.cond[i], task_error=run.task_error[i], r=run.r[i],
                     rdd_cmd=run.rdd_cmd[i], damping=damping, gravity=gravity,
                     robust=robust, saturated=bool(run.saturated[i]))
-                writer.write(topics.CONTROLLER_STATE, t, bagio.joint_state(
+                writer.write(topics.CONTROLLER_STATE, t, joint_state(
                     t, fields, values, zeros, zeros))
             t_end = int(run.t_ns[-1]) if len(run.t_ns) else 0
-            writer.write(topics.DIAGNOSTICS, t_end, bagio.diagnostic_array(
+            writer.write(topics.DIAGNOSTICS, t_end, diagnostic_array(
                 t_end, [final_status(run)], hardware_id=HARDWARE_ID))
     except BaseException:
         shutil.rmtree(staging, ignore_errors=True)

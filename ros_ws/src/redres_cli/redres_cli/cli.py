@@ -1,8 +1,8 @@
 """The ``redres`` command line: a thin shell that parses arguments and returns exit codes.
 
 Exit codes: :class:`redres_core.errors.ExitCode` (0 success, 1 the tool failed, 2 bad
-input, 3 the run diverged, 4 its result does not hold, 130 interrupted). Errors print one line ``redres <cmd>: error: ...``
-on stderr, never a traceback.
+input, 3 the run diverged, 4 its result does not hold, 130 interrupted). Errors print one
+line ``redres <cmd>: error: ...`` on stderr, never a traceback.
 """
 
 from __future__ import annotations
@@ -13,13 +13,12 @@ import json
 import math
 import os
 import sys
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-from redres_core.errors import ExitCode, RedresError
-
 from redres_cli.errors import RedresToolsError
+from redres_core.errors import ExitCode, RedresError
 
 #: Transitional aliases of :class:`redres_core.errors.ExitCode` for a module that still
 #: imports them (cmd_analyze); new code uses ExitCode. Remove once it does too.
@@ -112,13 +111,14 @@ def cmd_sim(args: argparse.Namespace) -> int:
     """Run a scenario headless, print its summary, record its bag; exit with its verdict's
     code (:class:`redres_core.errors.ExitCode`: diverged 3, off the path 4, interrupted
     130)."""
+    from redres_bag import check_bag_target, default_bag_path
+    from redres_bag.headless import write_sim_bag
+    from redres_cli.installed import resolve_scenario
     from redres_core.params import load_scenario
     from redres_core.sim import build, run_headless
     from redres_core.verdict import judge
 
-    from redres_bag.headless import check_bag_target, default_bag_path, write_sim_bag
-
-    scenario = Path(args.scenario)
+    scenario = resolve_scenario(args.scenario)
     params = load_scenario(scenario, args.param)
     build(params)                         # validate the model and sizes before any output
     changes = _parse_set_at(args.set_at, float(params["dt"]))  # type: ignore[arg-type]
@@ -162,41 +162,27 @@ def _add_sim(sub: Any) -> None:
     p.set_defaults(func=cmd_sim)
 
 
-# --- registry ----------------------------------------------------------------------------
-_EXTRA: list[Callable[[Any], None]] = []
-
-
-def register(adder: Callable[[Any], None]) -> Callable[[Any], None]:
-    """Decorator for modules that add a subcommand (imported in :func:`build_parser`)."""
-    _EXTRA.append(adder)
-    return adder
+# --- the command table ----------------------------------------------------------------
+#: the modules of the other commands, in help order; each has ``add(subparsers)``.
+COMMANDS: tuple[str, ...] = (
+    "redres_cli.cmd_launch", "redres_cli.cmd_paramcli", "redres_cli.cmd_record",
+    "redres_cli.cmd_analyze", "redres_cli.cmd_animate", "redres_cli.cmd_play",
+    "redres_cli.cmd_study", "redres_cli.cmd_repair",
+)
 
 
 def build_parser() -> argparse.ArgumentParser:
-    """The ``redres`` argument parser with every subcommand."""
+    """The ``redres`` argument parser with every subcommand (:data:`COMMANDS`)."""
+    import importlib
+
     parser = argparse.ArgumentParser(
         prog="redres", description="Inertia-weighted redundancy resolution on ROS 2: "
         "simulate, launch, retune, record and analyse.")
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
     _add_sim(sub)
-    _load_plugins()
-    for adder in _EXTRA:
-        adder(sub)
+    for module in COMMANDS:
+        importlib.import_module(module).add(sub)
     return parser
-
-
-_PLUGINS = ("launch", "paramcli", "analyze", "study", "play", "animate", "repair")
-
-
-def _load_plugins() -> None:
-    import importlib
-
-    for name in _PLUGINS:
-        try:
-            importlib.import_module(f"redres_cli.cmd_{name}")
-        except ModuleNotFoundError as err:
-            if err.name != f"redres_cli.cmd_{name}":
-                raise
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -232,7 +218,7 @@ def main(argv: Sequence[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    # run the canonical module, where the plugins register (not this __main__ copy)
+    # run the canonical module (not this __main__ copy)
     from redres_cli.cli import main as _main
 
     sys.exit(_main())

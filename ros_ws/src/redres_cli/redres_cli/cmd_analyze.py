@@ -27,7 +27,7 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-from redres_cli.cli import EXIT_OK, UsageError, register
+from redres_cli.cli import EXIT_OK, UsageError
 from redres_cli.errors import RedresToolsError
 
 #: figure file -> plots function name, in the order written.
@@ -49,8 +49,9 @@ ANALYSIS_DIR = "analysis"
 
 def bag_dir(path: str | Path) -> Path:
     """The bag directory of a bag path (the directory, or the .mcap file inside it)."""
-    p = Path(path)
-    return p.parent if p.is_file() and p.suffix == ".mcap" else p
+    from redres_bag import bag_dir as resolve
+
+    return resolve(path)
 
 
 def default_analysis_dir(bag: str | Path) -> Path:
@@ -62,10 +63,10 @@ def load_series(bag: str | Path, label: str | None = None) -> Any:
     """Read a bag and build its :class:`redres_analysis.analysis.RunSeries`.
 
     Raises:
-        redres_bag.bagio.BagFormatError: one line naming the bag and the problem.
+        redres_bag.BagFormatError: one line naming the bag and the problem.
     """
     from redres_analysis.analysis import series_from_bag
-    from redres_bag.bagio import read_bag
+    from redres_bag import read_bag
 
     return series_from_bag(read_bag(bag), label=label)
 
@@ -231,10 +232,8 @@ def _labels(bags: Sequence[Path]) -> list[str]:
 
 def compare_rows(series: Sequence[Any]) -> list[dict[str, Any]]:
     """One row per run: identification, settings and the run metrics."""
-    from redres_analysis.analysis import metrics
+    from redres_analysis.analysis import metrics, verdict_of
     from redres_analysis.plots import param_evolution
-
-    from redres_analysis.analysis import verdict_of
 
     rows = []
     for s in series:
@@ -344,7 +343,6 @@ def cmd_compare(args: argparse.Namespace) -> int:
 # --------------------------------------------------------------------------------------
 
 
-@register
 def add(sub: Any) -> None:
     """Add ``analyze`` and ``compare`` to the ``redres`` parser."""
     p = sub.add_parser(

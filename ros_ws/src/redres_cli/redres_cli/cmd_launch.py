@@ -18,7 +18,7 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from redres_cli.cli import dump_json, format_summary, register
+from redres_cli.cli import dump_json, format_summary
 
 
 def cmd_launch(args: argparse.Namespace) -> int:
@@ -65,7 +65,6 @@ def _report(args: argparse.Namespace, result: Any, out: Any) -> int:
     return int(result.exit_code)
 
 
-@register
 def add(sub: Any) -> None:
     """Add ``redres launch``."""
     p = sub.add_parser("launch", help="run a scenario on the ROS graph and record it",

@@ -57,11 +57,9 @@ from typing import Any, TextIO
 
 import yaml
 
+from redres_cli.errors import RedresToolsError
 from redres_core.errors import ExitCode
 from redres_core.params import yaml_load
-
-from redres_cli.cli import register
-from redres_cli.errors import RedresToolsError
 
 #: Deadline [s] of this process's own ROS 2 start (its DDS participant) and stop: local
 #: work, normally well under a second; a bound against a hang, not a performance target.
@@ -323,8 +321,7 @@ def launcher_dds_profile() -> Iterator[str | None]:
 # ROS side
 # --------------------------------------------------------------------------------------
 def _service_types() -> dict[str, Any]:
-    from rcl_interfaces.srv import (DescribeParameters, GetParameters, ListParameters,
-                                    SetParameters)
+    from rcl_interfaces.srv import DescribeParameters, GetParameters, ListParameters, SetParameters
 
     return {"get_parameters": GetParameters, "set_parameters": SetParameters,
             "describe_parameters": DescribeParameters, "list_parameters": ListParameters}
@@ -637,7 +634,6 @@ def _common(p: argparse.ArgumentParser) -> None:
                    help="deadline of each answer alone (default: --timeout)")
 
 
-@register
 def add(sub: Any) -> None:
     """Add ``redres param`` and its verbs."""
     p = sub.add_parser("param", help="get, set, list or describe a node's parameters",

@@ -33,14 +33,15 @@ import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import yaml
 
+from redres_cli.errors import RedresToolsError
 from redres_core.errors import ExitCode
 
-from redres_cli.cli import register
-from redres_cli.errors import RedresToolsError
+if TYPE_CHECKING:  # the bag package loads on use: the CLI starts without it
+    from redres_bag import BagMessages
 
 CLOCK_TOPIC = "/clock"
 CLOCK_TYPE = "rosgraph_msgs/msg/Clock"
@@ -49,96 +50,32 @@ SLICE_S = 0.05
 ACK_TIMEOUT_S = 2.0
 
 
-@dataclass
-class BagMessages:
-    """A bag's messages in playback order.
-
-    Attributes:
-        path: the bag directory.
-        topics: topic -> (type name, offered QoS YAML or "").
-        messages: ``(log_time_ns, topic, cdr_bytes)``, sorted by log time (file order for
-            equal times).
-        clock_synthesized: the bag had no ``/clock``; one per distinct log time was added.
-    """
-
-    path: Path
-    topics: dict[str, tuple[str, str]]
-    messages: list[tuple[int, str, bytes]]
-    clock_synthesized: bool = False
-
-    @property
-    def start_ns(self) -> int:
-        return self.messages[0][0] if self.messages else 0
-
-    @property
-    def end_ns(self) -> int:
-        return self.messages[-1][0] if self.messages else 0
-
-    def counts(self) -> dict[str, int]:
-        """topic -> number of messages."""
-        out: dict[str, int] = {}
-        for _, topic, _ in self.messages:
-            out[topic] = out.get(topic, 0) + 1
-        return out
-
-
 def clock_cdr(stamp_ns: int) -> bytes:
     """The CDR bytes of a ``rosgraph_msgs/Clock`` at ``stamp_ns`` (via rosbags, no ROS)."""
-    from redres_bag import bagio
+    from redres_bag import clock, typestore
 
-    store = bagio.typestore()
-    return bytes(store.serialize_cdr(bagio.clock(int(stamp_ns)), CLOCK_TYPE))
+    return bytes(typestore().serialize_cdr(clock(int(stamp_ns)), CLOCK_TYPE))
 
 
-def load_messages(path: str | Path) -> BagMessages:
-    """Read every message of a bag (directory or its .mcap file), undecoded.
+def load_messages(path: str | Path) -> tuple[BagMessages, bool]:
+    """A bag's messages, undecoded, in log-time order (:func:`redres_bag.read_messages`),
+    with a ``/clock`` synthesized at each distinct log time if the bag has none.
+
+    Returns:
+        the messages, and whether ``/clock`` was synthesized.
 
     Raises:
-        redres_bag.bagio.BagFormatError: not a bag, incomplete (run ``redres bag
-            repair``), or not readable; one line naming the bag.
+        redres_bag.BagFormatError: not a bag, incomplete (run ``redres bag repair``), or
+            not readable; one line naming the bag.
     """
-    from mcap.reader import make_reader
+    from redres_bag import read_messages
 
-    from redres_bag import bagio
-
-    p = Path(path)
-    bag = p.parent if p.is_file() and p.suffix == ".mcap" else p
-    if not bag.exists():
-        raise bagio.BagFormatError(bag, "does not exist")
-    if not bag.is_dir():
-        raise bagio.BagFormatError(bag, "not a bag directory")
-    if not bagio.is_complete(bag):
-        raise bagio.BagFormatError(bag, "not a complete bag (no valid metadata.yaml and "
-                                        f"closed MCAP file); try 'redres bag repair {bag}'")
-    files = sorted(bag.glob("*.mcap"))
-    if not files:
-        raise bagio.BagFormatError(bag, "no .mcap file")
-    topics: dict[str, tuple[str, str]] = {}
-    raw: list[tuple[int, int, str, bytes]] = []
-    seq = 0
-    try:
-        for file in files:
-            with open(file, "rb") as fh:
-                reader = make_reader(fh)
-                for schema, channel, message in reader.iter_messages(log_time_order=False):
-                    if channel.topic not in topics:
-                        msgtype = schema.name if schema is not None else ""
-                        topics[channel.topic] = (
-                            msgtype, channel.metadata.get("offered_qos_profiles", ""))
-                    raw.append((int(message.log_time), seq, channel.topic,
-                                bytes(message.data)))
-                    seq += 1
-    except Exception as err:  # mcap raises assorted errors on corrupt files
-        raise bagio.BagFormatError(bag, f"cannot read {file.name}: "
-                                        f"{type(err).__name__}: {err}") from err
-    raw.sort(key=lambda m: (m[0], m[1]))
-    messages = [(t, topic, data) for t, _, topic, data in raw]
-    out = BagMessages(bag, topics, messages)
-    if messages and CLOCK_TOPIC not in topics:
-        out.messages = with_synthesized_clock(messages)
-        out.topics[CLOCK_TOPIC] = (CLOCK_TYPE, "")
-        out.clock_synthesized = True
-    return out
+    bag = read_messages(path)
+    if not bag.messages or CLOCK_TOPIC in bag.topics:
+        return bag, False
+    bag.messages = with_synthesized_clock(bag.messages)
+    bag.topics[CLOCK_TOPIC] = (CLOCK_TYPE, "")
+    return bag, True
 
 
 def with_synthesized_clock(messages: Sequence[tuple[int, str, bytes]],
@@ -251,11 +188,11 @@ class _Stop:
 
 def play(bag: BagMessages, *, rate: float = 1.0, loop: bool = False,
          wait_subscribers: float = 2.0, node_name: str = "redres_play",
-         stop: _Stop | None = None, log: Callable[[str], None] | None = None) -> PlayStats:
+         stop: _Stop | None = None) -> PlayStats:
     """Publish the bag's messages at their (scaled) log times; see the module docstring.
 
     Args:
-        bag: from :func:`load_messages`.
+        bag: from :func:`load_messages` (a :class:`redres_bag.BagMessages`).
         rate: playback speed factor (2 = twice as fast).
         loop: start again after the last message until stopped.
         wait_subscribers: wait up to this long [s] for any subscriber before starting.
@@ -291,7 +228,7 @@ def play(bag: BagMessages, *, rate: float = 1.0, loop: bool = False,
         t_play = time.monotonic()
         while not stop.flag and bag.messages:
             t0 = time.monotonic()
-            for (t_ns, topic, data), off in zip(bag.messages, offsets):
+            for (_, topic, data), off in zip(bag.messages, offsets):
                 target = t0 + off
                 while not stop.flag:
                     left = target - time.monotonic()
@@ -334,7 +271,7 @@ def cmd_play(args: argparse.Namespace) -> int:
         raise RedresToolsError(f"--rate must be a positive number, got {args.rate}")
     if not (math.isfinite(args.wait_subscribers) and args.wait_subscribers >= 0):
         raise RedresToolsError("--wait-subscribers must be >= 0")
-    bag = load_messages(args.bag)
+    bag, clock_synthesized = load_messages(args.bag)
     if not bag.messages:
         raise RedresToolsError(f"{bag.path}: the bag holds no messages")
     for msgtype, _ in bag.topics.values():
@@ -342,7 +279,7 @@ def cmd_play(args: argparse.Namespace) -> int:
     counts = bag.counts()
     print(f"redres play: {bag.path} ({sum(counts.values())} messages on {len(counts)} "
           f"topics, {(bag.end_ns - bag.start_ns) * 1e-9:.3f} s of simulated time"
-          f"{', /clock synthesized' if bag.clock_synthesized else ''}) at rate "
+          f"{', /clock synthesized' if clock_synthesized else ''}) at rate "
           f"{args.rate:g}{', looping' if args.loop else ''}", file=sys.stderr)
     stop = _Stop()
     old = {sig: signal.signal(sig, stop) for sig in (signal.SIGINT, signal.SIGTERM)}
@@ -363,11 +300,12 @@ def cmd_play(args: argparse.Namespace) -> int:
                           "passes": stats.passes, "wall_s": stats.wall_s,
                           "sim_s": stats.sim_s, "rate": args.rate,
                           "stopped": stats.stopped,
-                          "clock_synthesized": bag.clock_synthesized}))
+                          "clock_synthesized": clock_synthesized,
+                          "subscribers_seen": stats.subscribers_seen,
+                          "waited_s": stats.waited_s}))
     return ExitCode.OK
 
 
-@register
 def add(sub: Any) -> None:
     """Add ``redres play``."""
     p = sub.add_parser("play", help="republish a bag on its topics with its timing",

@@ -1,14 +1,15 @@
-"""``redres bag repair BAG`` and ``redres bag info BAG``: thin shells around :mod:`bagio`.
+"""``redres bag repair BAG`` and ``redres bag info BAG``: thin shells around :mod:`redres_bag`.
 
-``repair`` runs :func:`redres_bag.bagio.repair_bag` (a bag whose recorder was killed: every
+``repair`` runs :func:`redres_bag.repair_bag` (a bag whose recorder was killed: every
 complete chunk is kept, the chunk in progress is lost, the original MCAP file and
 metadata.yaml are kept next to the new ones as ``*.orig``) and prints its
-:class:`~redres_bag.bagio.RepairReport`; exit 0, also for a bag that was complete already.
+:class:`~redres_bag.RepairReport`; exit 0, also for a bag that was complete already.
 
 ``info`` prints a complete bag's message counts per topic, its time span and the keys of
 its ``custom_data``; any other path is an error (exit 2) that says what is wrong and names
 ``redres bag repair`` only when repair can fix it (an MCAP file without its footer or with
-a wrong metadata.yaml), never for a file that is not MCAP.
+a wrong metadata.yaml), never for a file that is not MCAP
+(:func:`redres_bag.check_complete`).
 
 Exit codes: 0 done, 2 not a bag / not repairable / incomplete (``info``).
 """
@@ -23,12 +24,10 @@ from typing import Any
 
 from redres_core.errors import ExitCode
 
-from redres_cli.cli import register
-
 
 def cmd_repair(args: argparse.Namespace) -> int:
     """``redres bag repair BAG``."""
-    from redres_bag.bagio import repair_bag
+    from redres_bag import repair_bag
 
     report = repair_bag(Path(args.bag))
     if args.json:
@@ -47,73 +46,23 @@ def cmd_repair(args: argparse.Namespace) -> int:
     return ExitCode.OK
 
 
-def check_complete(bag: Path) -> None:
-    """Raise :class:`~redres_bag.bagio.BagFormatError` saying why ``bag`` is not a complete
-    MCAP bag; ``redres bag repair`` is advised only where it can help (it rebuilds a bag
-    from the records of an MCAP file: a missing footer or summary, a wrong or unreadable
-    metadata.yaml), never for another storage or a file that is not MCAP.
-    """
-    from redres_bag import bagio
-    from redres_bag.bagio import BagFormatError
-
-    repair = f"run 'redres bag repair {bag}'"
-    not_repairable = "not a bag 'redres bag repair' can fix"
-    try:
-        info: dict[str, Any] | None = bagio._load_metadata(bag)
-        meta_problem = ""
-    except BagFormatError as err:
-        info, meta_problem = None, err.problem
-    storage = None if info is None else info.get("storage_identifier")
-    if storage is not None and storage != "mcap":
-        raise BagFormatError(bag, f"storage {storage!r}: redres reads MCAP bags only "
-                                  f"({not_repairable})")
-    mcap_path = bagio._find_mcap(bag, info)
-    if not mcap_path.is_file():
-        raise BagFormatError(bag, f"no MCAP file {mcap_path.name} ({not_repairable})")
-    try:
-        with open(mcap_path, "rb") as fh:
-            head = fh.read(len(bagio.MCAP_MAGIC))
-    except OSError as err:
-        raise BagFormatError(bag, f"cannot read {mcap_path.name}: "
-                                  f"{err.strerror or err}") from err
-    if head != bagio.MCAP_MAGIC:
-        raise BagFormatError(bag, f"{mcap_path.name} is not an MCAP file ({not_repairable})")
-    if info is None:
-        raise BagFormatError(bag, f"{meta_problem}; {repair} to rebuild it from "
-                                  f"{mcap_path.name}")
-    bagio._check_mcap(bag, mcap_path)  # no footer: says "run 'redres bag repair'"
-    try:
-        stats = bagio._mcap_stats(bag, mcap_path)
-    except BagFormatError as err:
-        raise BagFormatError(bag, f"{err.problem}; {repair}") from err
-    if info.get("message_count") != stats.message_count:
-        raise BagFormatError(bag, f"metadata.yaml says {info.get('message_count')} "
-                                  f"messages, {mcap_path.name} holds "
-                                  f"{stats.message_count}; {repair}")
-
-
 def bag_info(path: Path) -> dict[str, Any]:
     """Counts, types, time span and custom_data keys of a complete bag.
 
     Raises:
         BagFormatError: not a bag, or incomplete (names ``redres bag repair``).
     """
-    import yaml
     from rosbags.highlevel import AnyReader
 
-    from redres_bag.bagio import BagFormatError
+    from redres_bag import BagFormatError, bag_dir, check_complete, load_metadata
 
-    bag = Path(path)
-    if bag.is_file() and bag.suffix == ".mcap":
-        bag = bag.parent
+    bag = bag_dir(path)
     if not bag.exists():
         raise BagFormatError(bag, "does not exist")
     if not bag.is_dir() or not ((bag / "metadata.yaml").is_file() or any(bag.glob("*.mcap"))):
         raise BagFormatError(bag, "not a bag directory (no metadata.yaml)")
     check_complete(bag)   # an MCAP file without metadata.yaml: repair rebuilds it
-    meta = yaml.safe_load((bag / "metadata.yaml").read_text(encoding="utf-8")) or {}
-    info = meta.get("rosbag2_bagfile_information", {}) if isinstance(meta, dict) else {}
-    custom = info.get("custom_data") or {}
+    custom = load_metadata(bag).get("custom_data") or {}
     topics: dict[str, dict[str, Any]] = {}
     try:
         with AnyReader([bag]) as reader:
@@ -153,7 +102,6 @@ def cmd_info(args: argparse.Namespace) -> int:
     return ExitCode.OK
 
 
-@register
 def add(sub: Any) -> None:
     """Add ``redres bag repair`` and ``redres bag info``."""
     p = sub.add_parser("bag", help="inspect or repair a bag",

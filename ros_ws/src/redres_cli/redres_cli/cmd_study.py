@@ -16,13 +16,11 @@ from typing import Any
 
 from redres_core.errors import ExitCode
 
-from redres_cli.cli import register
-
 
 def cmd_study(args: argparse.Namespace) -> int:
     """Run ``redres study``."""
-    from redres_cli.errors import RedresToolsError
     from redres_analysis.study import default_grid_path, parse_set, run_study, summary_lines
+    from redres_cli.errors import RedresToolsError
 
     if args.jobs is not None and args.jobs < 1:
         raise RedresToolsError(f"--jobs must be >= 1, got {args.jobs}")
@@ -37,7 +35,6 @@ def cmd_study(args: argparse.Namespace) -> int:
     return ExitCode.FAILURE if result.errors else ExitCode.OK
 
 
-@register
 def add(sub: Any) -> None:
     """Add ``redres study``."""
     p = sub.add_parser(

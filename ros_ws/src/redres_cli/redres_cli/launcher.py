@@ -57,10 +57,9 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, TextIO
 
+from redres_cli.errors import RedresToolsError
 from redres_core import topics as T
 from redres_core.params import NODE_CONTROLLER, NODE_SIM, NODE_TRAJ, NODES, ParamValue
-
-from redres_cli.errors import RedresToolsError
 
 EXIT_OK, EXIT_FAIL, EXIT_USAGE, EXIT_INTERRUPTED = 0, 1, 2, 130
 RECORDER = "recorder"
@@ -107,10 +106,9 @@ START_SERVICE = f"/{NODE_SIM}/start"
 #: Fast DDS profile for the launch's participants (unless the user has one): 30 initial
 #: participant announcements 100 ms apart instead of Fast DDS's 5. Processes that start
 #: at the same moment miss each other's first announcements and, with the default, only
-#: meet at the next periodic one (3 s); measured here: graph complete ~1.2 s instead of
-#: ~3.6 s after the nodes start. After those, a participant announces itself every 0.5 s
-#: instead of 3 s, so a client that joins later (``redres param``) sees a node within
-#: ~0.5 s (docs/notes/issue8-cli.md).
+#: meet at the next periodic one (3 s; docs/notes/ros-transport.md). After those, a
+#: participant announces itself every 0.5 s instead of 3 s, so a client that joins later
+#: (``redres param``) sees a node within ~0.5 s (docs/notes/issue8-cli.md).
 #: Writers send a heartbeat every 100 ms instead of every 3 s: a reliable reader acks (and
 #: a transient-local reader that matched late gets the writer's history) within ~0.1 s,
 #: so a node's last messages before it exits (its final /diagnostics) are confirmed
@@ -226,14 +224,16 @@ def describe_exit(rc: int | None) -> str:
 
 
 def node_executable(name: str) -> str:
-    """The node executable next to this Python (the venv), else on PATH."""
-    local = Path(sys.executable).parent / name
-    if local.exists():
-        return str(local)
-    found = shutil.which(name)
+    """The executable of node package ``name`` (exe = package name): where ``ros2 run``
+    looks after ``colcon build`` (the ament index), else the venv, else PATH
+    (:func:`redres_cli.installed.executable`)."""
+    from redres_cli.installed import executable
+
+    found = executable(name, name)
     if found is None:
-        raise LaunchError(f"executable '{name}' not found (next to {sys.executable} or on "
-                          f"PATH); is the {name} package installed?", EXIT_USAGE)
+        raise LaunchError(f"executable '{name}' not found (ament index, next to "
+                          f"{sys.executable}, PATH); is the {name} package installed?",
+                          EXIT_USAGE)
     return found
 
 
@@ -603,12 +603,12 @@ class Launch:
 
     # -- preparation (no process started) ------------------------------------------------
     def prepare(self) -> None:
+        from redres_bag import check_bag_target, default_bag_path
+        from redres_cli.installed import resolve_scenario
         from redres_core.params import load_scenario
         from redres_core.sim import build
 
-        from redres_bag.headless import check_bag_target, default_bag_path
-
-        self.scenario_path = Path(self.opts.scenario)
+        self.scenario_path = resolve_scenario(self.opts.scenario)
         self.name = self.scenario_path.stem
         self.params = load_scenario(self.scenario_path, self.opts.overrides)
         build(self.params)  # model and sizes, before anything starts
@@ -731,9 +731,8 @@ class Launch:
 
     # -- phases -------------------------------------------------------------------------
     def _write_run_files(self) -> None:
-        from redres_core.params import to_params_yaml
-
         from redres_bag.headless import custom_data
+        from redres_core.params import to_params_yaml
 
         self.run_dir = Path(tempfile.mkdtemp(prefix=f"redres-launch-{self.name}-"))
         self.log_dir = self.run_dir / "logs"
@@ -957,7 +956,7 @@ class Launch:
         return report
 
     def _verify(self) -> None:
-        from redres_bag.bagio import is_complete
+        from redres_bag import is_complete
 
         report = self.recorder_report
         if report is None:
@@ -1001,9 +1000,9 @@ class Launch:
 
     def _summarize(self, wall: float) -> dict[str, Any]:
         """The bag's metrics and verdict (the one bag -> facts -> verdict path)."""
-        from redres_bag.bagio import read_bag
         from redres_analysis.bagmetrics import summarize_bag
         from redres_analysis.bagverdict import verdict_of_bag
+        from redres_bag import read_bag
 
         data = read_bag(self.bag)
         summary = summarize_bag(data)
@@ -1079,7 +1078,7 @@ class Launch:
         """The summary of an interrupted run's bag (its verdict as the bag records it:
         ``interrupted`` when the plant reported the signal), or None without a readable
         bag with torques. Exit code 130 whatever the verdict: the user stopped it."""
-        from redres_bag.bagio import BagError, is_complete
+        from redres_bag import BagError, is_complete
 
         if not (self.bag.exists() and is_complete(self.bag)):
             return None
@@ -1099,7 +1098,7 @@ class Launch:
                             exit_code=EXIT_INTERRUPTED, interrupted=True)
 
     def _bag_state(self) -> str:
-        from redres_bag.bagio import is_complete
+        from redres_bag import is_complete
 
         if self.bag.exists() and is_complete(self.bag):
             counts = (self.recorder_report or {}).get("counts", {})

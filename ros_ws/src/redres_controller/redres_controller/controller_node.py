@@ -39,18 +39,33 @@ from collections.abc import Sequence
 import numpy as np
 from rclpy.node import Node
 from rclpy.parameter import Parameter
+from sensor_msgs.msg import JointState
+from trajectory_msgs.msg import JointTrajectory
+
 from redres_core import topics
 from redres_core.errors import ConfigError, LawError
 from redres_core.law import Controller, LawConfig, Reference
 from redres_core.model import robot_from_params
 from redres_core.params import NODE_CONTROLLER, check_lengths
 from redres_core.sim import RUNTIME_CONTROLLER_PARAMS, apply_controller_param
-from redres_ros.common import (COND_WARN, ERROR, LATEST_ONLY, OK, RELIABLE_ALL, WARN,
-                               DiagnosticsPublisher, Drops, Stats, Throttle, drop_values,
-                               guard_time_source, joint_state, run_node, valid_stamp_ns)
+from redres_ros.common import (
+    COND_WARN,
+    ERROR,
+    LATEST_ONLY,
+    OK,
+    RELIABLE_ALL,
+    WARN,
+    DiagnosticsPublisher,
+    Drops,
+    Stats,
+    Throttle,
+    drop_values,
+    guard_time_source,
+    joint_state,
+    run_node,
+    valid_stamp_ns,
+)
 from redres_ros.params import declare_schema_params, plain_value, validate_update
-from sensor_msgs.msg import JointState
-from trajectory_msgs.msg import JointTrajectory
 
 #: references kept while waiting for their joint state
 MAX_PENDING_REFS = 1000

@@ -1,9 +1,13 @@
-r"""The robust evaluation of the law as one compiled kernel (numba), for speed.
+r"""The law's formulas, each written once, and the robust evaluation as one compiled kernel.
 
-On 3x3 matrices the law's cost is Python and numpy call overhead, not arithmetic
-(~25 us of ~0.5 us calls). The same numpy code compiled by numba runs in ~9 us. The code
-below is plain numpy and also runs uncompiled when numba is missing or ``REDRES_JIT=0``;
-both modes give the same values to rounding. The math is that of :mod:`redres_core.law`:
+Every function here is plain numpy and is compiled by numba (``REDRES_JIT=0`` or no
+numba: it runs uncompiled); both modes give the same values to rounding. The pieces
+(:func:`task_pd`, :func:`rhs`, :func:`null_space_acc`, :func:`torque`) are called by the
+compiled :func:`robust_torque` and, uncompiled (:func:`plain`), by the literal path of
+:func:`redres_core.law.compute_torque`, whose numbers are then exactly those of numpy.
+On 3x3 matrices the law's cost is call overhead, not arithmetic, hence one compiled call
+per step (figures: docs/notes/core-measurements.md). The math is that of
+:mod:`redres_core.law`:
 
 .. math::
 
@@ -18,10 +22,72 @@ both modes give the same values to rounding. The math is that of :mod:`redres_co
 from __future__ import annotations
 
 import os
+from collections.abc import Callable
+from typing import Any
 
 import numpy as np
 
 from redres_core.model import FloatArray
+
+
+def task_pd(rd: FloatArray, rd_dot: FloatArray, rd_ddot: FloatArray, r: FloatArray,
+            J: FloatArray, v: FloatArray, kp: FloatArray, kd: FloatArray  # noqa: N803
+            ) -> FloatArray:
+    r"""Commanded task acceleration of the task PD [m/s^2].
+
+    .. math::
+
+        \ddot r_{cmd} = \ddot r_d + K_D (\dot r_d - \dot r) + K_P (r_d - r),
+        \qquad \dot r = J \dot q
+
+    Args: r_d [m], ṙ_d [m/s], r̈_d [m/s^2], r = f(q) [m], J [m/rad], v = q̇ [rad/s],
+    kp = diag K_P [1/s^2], kd = diag K_D [1/s].
+    """
+    return rd_ddot + kd * (rd_dot - J @ v) + kp * (rd - r)
+
+
+def rhs(rdd_cmd: FloatArray, dJv: FloatArray, J: FloatArray, nle: FloatArray,  # noqa: N803
+        w: FloatArray, U: FloatArray) -> FloatArray:  # noqa: N803
+    r"""Right-hand side b of the task constraint of the law [m/s^2].
+
+    .. math::
+
+        b = \ddot r_{cmd} - \dot J \dot q + J M^{-1} n,
+        \qquad M^{-1} n = U \Lambda^{-1} U^T n
+
+    Args: r̈_cmd [m/s^2], J̇q̇ [m/s^2], J [m/rad], n = nle [N m], and M = U diag(w) U^T
+    [kg m^2].
+    """
+    return rdd_cmd - dJv + J @ (U @ ((nle @ U) / w))
+
+
+def null_space_acc(kd_null: FloatArray, v: FloatArray) -> FloatArray:
+    r"""The damping torque seen as an acceleration, :math:`y = M^{-1}\tau_0` [rad/s^2].
+
+    .. math::
+
+        \tau_0 = -M \hat K_D \dot q \quad\Rightarrow\quad y = -\hat K_D \dot q
+
+    Args: kd_null = diag K^_D [1/s], v = q̇ [rad/s].
+    """
+    return -kd_null * v
+
+
+def torque(M: FloatArray, J_sharp: FloatArray, J: FloatArray, b: FloatArray,  # noqa: N803
+           y: FloatArray, damping: bool) -> FloatArray:
+    r"""The law's torque [N m] from J#, b and (with ``damping``) y = M^-1 tau_0.
+
+    .. math::
+
+        \tau = M J^{\#} b + M (I - J^{\#} J) M^{-1} \tau_0
+             = M \big(y + J^{\#} (b - J y)\big)
+
+    (without damping :math:`\tau = M J^{\#} b`). M [kg m^2], J# [rad/m], J [m/rad],
+    b [m/s^2], y [rad/s^2].
+    """
+    if damping:
+        return M @ (y + J_sharp @ (b - J @ y))
+    return M @ (J_sharp @ b)
 
 
 def robust_pinv(J: FloatArray, w: FloatArray, U: FloatArray, k: float,  # noqa: N803
@@ -58,17 +124,13 @@ def robust_torque(M: FloatArray, nle: FloatArray, r: FloatArray, J: FloatArray, 
     """tau [N m], cond, sigma ratio, r''_cmd [m/s^2], ||r_d - r|| [m], M positive definite."""
     w, U = np.linalg.eigh(M)  # noqa: N806
     err = rd - r
-    rdd_cmd = rd_ddot + kd * (rd_dot - J @ v) + kp * err
+    rdd_cmd = task_pd(rd, rd_dot, rd_ddot, r, J, v, kp, kd)
     if not w[0] > 0.0:
         return np.full(M.shape[0], np.nan), np.inf, 0.0, rdd_cmd, np.sqrt(err @ err), False
     J_sharp, cond, ratio = robust_pinv(J, w, U, k, reg)  # noqa: N806
-    b = rdd_cmd - dJv + J @ (U @ ((nle @ U) / w))
-    if damping:
-        y = -kd_null * v
-        acc = y + J_sharp @ (b - J @ y)
-    else:
-        acc = J_sharp @ b
-    return M @ acc, cond, ratio, rdd_cmd, np.sqrt(err @ err), True
+    b = rhs(rdd_cmd, dJv, J, nle, w, U)
+    tau = torque(M, J_sharp, J, b, null_space_acc(kd_null, v), damping)
+    return tau, cond, ratio, rdd_cmd, np.sqrt(err @ err), True
 
 
 JIT = False
@@ -78,9 +140,20 @@ if os.environ.get("REDRES_JIT", "1") != "0":
     except ImportError:  # pragma: no cover - numba is a pinned dependency
         numba = None
     if numba is not None:
-        robust_pinv = numba.njit(cache=True, nogil=True)(robust_pinv)
-        robust_torque = numba.njit(cache=True, nogil=True)(robust_torque)
+        _jit = numba.njit(cache=True, nogil=True)
+        # the pieces first: robust_torque resolves them (as globals) when it compiles
+        task_pd = _jit(task_pd)
+        rhs = _jit(rhs)
+        null_space_acc = _jit(null_space_acc)
+        torque = _jit(torque)
+        robust_pinv = _jit(robust_pinv)
+        robust_torque = _jit(robust_torque)
         JIT = True
+
+
+def plain(kernel: Callable[..., Any]) -> Callable[..., Any]:
+    """The uncompiled body of a kernel (itself when numba is off)."""
+    return getattr(kernel, "py_func", kernel)
 
 
 def warmup() -> None:

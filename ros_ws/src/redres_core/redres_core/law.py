@@ -31,8 +31,9 @@ Two evaluations of :math:`J^{\#}`:
     :math:`\max D = 1` (no overflow for any k), :math:`A = J U D` gives
     :math:`G \propto A A^T` and :math:`J^{\#} = U D A^{+}`. :math:`A^{+}` comes from the
     SVD of the row-graded :math:`A^T` (rows sorted by decreasing D, the order in which
-    Householder reductions are accurate for graded matrices), never forming :math:`G`. Its error grows like :math:`\kappa(A) = \sqrt{\kappa(G)}`
-    instead of :math:`\kappa(G)`.
+    Householder reductions are accurate for graded matrices), never forming :math:`G`.
+    Its error grows like :math:`\kappa(A) = \sqrt{\kappa(G)}` instead of
+    :math:`\kappa(G)`.
 
 An optional damped-least-squares regularisation (threshold :math:`\varepsilon` on
 :math:`\sigma_{min}/\sigma_{max}` of A, off by default) replaces :math:`1/\sigma` by
@@ -53,13 +54,21 @@ from scipy.linalg import lapack
 from redres_core import _kernels
 from redres_core.errors import LawError
 from redres_core.model import FloatArray, Robot, Terms
+from redres_core.params import SCHEMA
 
-PINV_METHODS = ("robust", "literal")
+PINV_METHODS: tuple[str, ...] = SCHEMA["pinv"].choices or ()
+
+
+def _default(name: str) -> object:
+    """Default of a controller parameter, from the schema (a fresh copy of a list)."""
+    value = SCHEMA[name].default
+    return list(value) if isinstance(value, list) else value
 
 
 @dataclass
 class LawConfig:
-    """Gains and switches of the law.
+    """Gains and switches of the law: the runtime controller parameters of the schema
+    (same names, defaults from :data:`redres_core.params.SCHEMA`).
 
     Attributes:
         k: weighting exponent [-] (any real).
@@ -71,19 +80,19 @@ class LawConfig:
         regularization: DLS threshold on sigma_min/sigma_max of A (0 = off) [-].
     """
 
-    k: float = 2.0
+    k: float = _default("k")  # type: ignore[assignment]
     kp: FloatArray | None = None
     kd: FloatArray | None = None
     kd_null: FloatArray | None = None
-    damping: bool = True
-    pinv: str = "robust"
-    regularization: float = 0.0
+    damping: bool = _default("damping")  # type: ignore[assignment]
+    pinv: str = _default("pinv")  # type: ignore[assignment]
+    regularization: float = _default("regularization")  # type: ignore[assignment]
 
     def __post_init__(self) -> None:
-        self.kp = np.asarray([400.0, 400.0] if self.kp is None else self.kp, dtype=float)
-        self.kd = np.asarray([40.0, 40.0] if self.kd is None else self.kd, dtype=float)
-        self.kd_null = np.asarray([40.0, 40.0, 40.0] if self.kd_null is None
-                                  else self.kd_null, dtype=float)
+        for name in ("kp", "kd", "kd_null"):
+            value = getattr(self, name)
+            setattr(self, name, np.asarray(_default(name) if value is None else value,
+                                           dtype=float))
         if self.pinv not in PINV_METHODS:
             raise LawError(f"pinv must be one of {PINV_METHODS}, got {self.pinv!r}")
         if not math.isfinite(self.k):
@@ -91,13 +100,17 @@ class LawConfig:
 
     @classmethod
     def from_params(cls, params: Mapping[str, object]) -> LawConfig:
-        """Build from a flat scenario dict (see :mod:`redres_core.params`)."""
-        return cls(k=float(params["k"]),  # type: ignore[arg-type]
-                   kp=np.asarray(params["kp"], dtype=float),
-                   kd=np.asarray(params["kd"], dtype=float),
-                   kd_null=np.asarray(params["kd_null"], dtype=float),
-                   damping=bool(params["damping"]), pinv=str(params["pinv"]),
-                   regularization=float(params["regularization"]))  # type: ignore[arg-type]
+        """Build from a flat scenario dict (see :mod:`redres_core.params`); a parameter
+        the dict lacks takes its schema default."""
+        def get(name: str) -> object:
+            return params[name] if name in params else _default(name)
+
+        return cls(k=float(get("k")),  # type: ignore[arg-type]
+                   kp=np.asarray(get("kp"), dtype=float),
+                   kd=np.asarray(get("kd"), dtype=float),
+                   kd_null=np.asarray(get("kd_null"), dtype=float),
+                   damping=bool(get("damping")), pinv=str(get("pinv")),
+                   regularization=float(get("regularization")))  # type: ignore[arg-type]
 
 
 @dataclass(slots=True)
@@ -210,6 +223,9 @@ def compute_torque(terms: Terms, v: FloatArray, ref: Reference,
         y = M^{-1}\tau_0 = -\hat K_D \dot q \ (\text{or } 0)
 
     which is the seed's law rearranged: :math:`M J^{\#} b + M (I - J^{\#}J) y`.
+    Both evaluations of J# use the same formulas (:func:`redres_core._kernels.task_pd`,
+    ``rhs``, ``null_space_acc``, ``torque``): compiled inside the robust kernel, in numpy
+    for the literal one.
 
     Args:
         terms: :meth:`Robot.terms` at (q, v).
@@ -231,16 +247,18 @@ def compute_torque(terms: Terms, v: FloatArray, ref: Reference,
     pinv = weighted_pinv(J, M, cfg.k, method=cfg.pinv, regularization=cfg.regularization,
                          eig=eig)
     err = ref.rd - terms.r
-    rdd_cmd = ref.rd_ddot + cfg.kd * (ref.rd_dot - J @ v) + cfg.kp * err
-    b = rdd_cmd - terms.dJv + J @ (U @ ((terms.nle @ U) / w))
-    if cfg.damping:
-        y = cfg.kd_null * v
-        y *= -1.0
-        acc = y + pinv.J_sharp @ (b - J @ y)
-    else:
-        acc = pinv.J_sharp @ b
-    return LawOutput(tau=M @ acc, cond=pinv.cond, rdd_cmd=rdd_cmd, r=terms.r,
+    rdd_cmd = _task_pd(ref.rd, ref.rd_dot, ref.rd_ddot, terms.r, J, v, cfg.kp, cfg.kd)
+    b = _rhs(rdd_cmd, terms.dJv, J, terms.nle, w, U)
+    tau = _torque(M, pinv.J_sharp, J, b, _null_space_acc(cfg.kd_null, v), cfg.damping)
+    return LawOutput(tau=tau, cond=pinv.cond, rdd_cmd=rdd_cmd, r=terms.r,
                      task_error=math.sqrt(err @ err), sigma_ratio=pinv.sigma_ratio)
+
+
+# the literal path runs the kernel's pieces uncompiled: numpy's numbers, the same bodies
+_task_pd = _kernels.plain(_kernels.task_pd)
+_rhs = _kernels.plain(_kernels.rhs)
+_null_space_acc = _kernels.plain(_kernels.null_space_acc)
+_torque = _kernels.plain(_kernels.torque)
 
 
 class Controller:

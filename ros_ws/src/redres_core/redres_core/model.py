@@ -217,6 +217,7 @@ class Robot:
         return Terms(M=mass, nle=nle.copy(), r=placement.translation[ax].copy(),
                      J=jac[ax].copy(), dJv=acc.linear[ax].copy())
 
+
 def gravity_vector(params: Mapping[str, object]) -> tuple[float, float, float]:
     """Gravity of the base from the ``gravity`` and ``g`` parameters [m/s^2]."""
     if not params["gravity"]:

@@ -31,6 +31,7 @@ import yaml
 from redres_core.errors import ConfigError
 from redres_core.verdict import HELD_SHARE_MAX, TASK_ERROR_TOL
 
+
 class _RosYamlLoader(yaml.SafeLoader):
     """SafeLoader that also reads ``1e3`` and ``5e-4`` as floats (YAML 1.2, as ROS does).
 
@@ -325,10 +326,28 @@ def parse_override(text: str) -> tuple[str, ParamValue]:
         value = yaml_load(raw) if raw.strip() else ""
     except yaml.YAMLError as err:
         raise ConfigError(f"override '{text}': value is not valid YAML", name=name) from err
-    if isinstance(value, str) and raw.strip().lower() in {".nan", "nan", "inf", "-inf",
-                                                          ".inf", "-.inf"}:
-        value = float(raw.strip().lstrip("."))
+    if isinstance(value, str) and (number := _nonfinite_spelling(raw)) is not None:
+        value = number
     return name, coerce(name, value)
+
+
+_NONFINITE = re.compile(r"([-+]?)\.?(inf|nan)", re.IGNORECASE)
+
+
+def _nonfinite_spelling(raw: str) -> float | None:
+    """The float that unquoted ``inf``/``nan`` spelled in any case, signed, with or
+    without YAML's dot (``-.iNf``), stands for; None for any other text.
+
+    PyYAML reads only ``.inf``/``.Inf``/``.INF`` (and ``.nan`` alike) as floats; rcl's
+    parser also reads the undotted spellings in any case (``strtod``) but keeps the
+    mixed-case dotted ones as strings, which a double parameter then refuses as a type
+    mismatch. Either way the value is refused; read as a number, the error says what is
+    wrong with it ("must be finite") instead of "must be a number, got '-.iNf'".
+    """
+    match = _NONFINITE.fullmatch(raw.strip())
+    if match is None:
+        return None
+    return float(match.group(1) + match.group(2))
 
 
 def apply_overrides(params: Mapping[str, ParamValue],

@@ -15,7 +15,7 @@ from __future__ import annotations
 import math
 import time
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 import numpy as np
@@ -25,13 +25,15 @@ from redres_core.integrator import get_integrator
 from redres_core.law import Controller, LawConfig, LawOutput, Reference
 from redres_core.metrics import summarize
 from redres_core.model import FloatArray, Robot, robot_from_params
-from redres_core.params import ParamValue, check_lengths, coerce
+from redres_core.params import NODE_CONTROLLER, ParamValue, check_lengths, coerce, node_params
 from redres_core.topics import dt_to_ns, ns_to_s
 from redres_core.traj import Trajectory, trajectory_from_params
 from redres_core.verdict import RunFacts, tolerances, verdict_fields
 
-#: controller parameters that may change while a run goes on.
-RUNTIME_CONTROLLER_PARAMS = ("k", "kp", "kd", "kd_null", "damping", "pinv", "regularization")
+#: controller parameters that may change while a run goes on: those of the schema's
+#: controller that are not read-only (the fields of :class:`LawConfig`).
+RUNTIME_CONTROLLER_PARAMS: tuple[str, ...] = tuple(
+    spec.name for spec in node_params(NODE_CONTROLLER) if not spec.read_only)
 
 
 class Plant:
@@ -65,7 +67,8 @@ class Plant:
     def saturate(self, tau: FloatArray, peak: float | None = None) -> tuple[FloatArray, bool]:
         """Clip tau to the effort limits [N m]; return it and whether it was clipped.
 
-        ``peak`` = max |tau|, if the caller has it, skips the clip when under every limit.
+        ``peak`` = max |tau| or an upper bound of it, if the caller has one, skips the
+        clip when under every limit.
         """
         if peak is None:
             peak = float(np.abs(tau).max())
@@ -73,13 +76,6 @@ class Plant:
             return tau, False
         clipped = np.clip(tau, -self.limits, self.limits)
         return clipped, bool((clipped != tau).any())
-
-    def step_free(self, tau: FloatArray) -> bool:
-        """Apply tau [N m], known to be within every limit, over one step; return False."""
-        self.q, self.v = self._step(self.robot, self.q, self.v, tau, self.dt)
-        self.applied = tau
-        self.step_index += 1
-        return False
 
     def step(self, tau: FloatArray, peak: float | None = None) -> bool:
         """Apply tau [N m] (saturated) over one step; return whether it saturated."""
@@ -163,15 +159,13 @@ def apply_controller_param(cfg: LawConfig, name: str, value: ParamValue) -> LawC
     if name not in RUNTIME_CONTROLLER_PARAMS:
         raise ConfigError(f"parameter '{name}' cannot change during a run", name=name)
     value = coerce(name, value)
-    fields = {"k": cfg.k, "kp": cfg.kp, "kd": cfg.kd, "kd_null": cfg.kd_null,
-              "damping": cfg.damping, "pinv": cfg.pinv,
-              "regularization": cfg.regularization}
-    old = fields[name]
-    if isinstance(old, np.ndarray) and len(value) != len(old):  # type: ignore[arg-type]
-        raise ConfigError(f"parameter '{name}' must have {len(old)} elements, got "
-                          f"{len(value)}", name=name)  # type: ignore[arg-type]
-    fields[name] = np.asarray(value, dtype=float) if isinstance(old, np.ndarray) else value
-    return LawConfig(**fields)  # type: ignore[arg-type]
+    old = getattr(cfg, name)
+    if isinstance(old, np.ndarray):
+        if len(value) != len(old):  # type: ignore[arg-type]
+            raise ConfigError(f"parameter '{name}' must have {len(old)} elements, got "
+                              f"{len(value)}", name=name)  # type: ignore[arg-type]
+        value = np.asarray(value, dtype=float)
+    return replace(cfg, **{name: value})
 
 
 def build(params: Mapping[str, ParamValue]) -> tuple[Robot, Trajectory, LawConfig]:
@@ -208,11 +202,11 @@ def run_headless(params: Mapping[str, ParamValue],
     rec_sat: list[bool] = []
     diverged, reason, interrupted = False, "", False
     # |tau| below this needs neither saturation nor a divergence check: compare ||tau||^2
-    quiet2 = min(plant.limit_min, tau_bound) ** 2
+    quiet = min(plant.limit_min, tau_bound)
     start = time.perf_counter()
     try:
         _loop(rows, plant, controller, trajectory, pending, applied_changes, tau_bound,
-              quiet2, rec_t, rec_state, rec_ref, rec_k, rec_out, rec_sat)
+              quiet, rec_t, rec_state, rec_ref, rec_k, rec_out, rec_sat)
     except _Diverged as stop:
         diverged, reason = True, str(stop)
     except KeyboardInterrupt:
@@ -240,7 +234,8 @@ def run_headless(params: Mapping[str, ParamValue],
                   q=stack([x[0] for x in rec_state], nv), v=stack([x[1] for x in rec_state], nv),
                   tau=stack([o.tau for o in outs], nv),
                   applied=stack([x[2] for x in rec_state], nv),
-                  rd=stack([x.rd for x in rec_ref], nt), rd_dot=stack([x.rd_dot for x in rec_ref], nt),
+                  rd=stack([x.rd for x in rec_ref], nt),
+                  rd_dot=stack([x.rd_dot for x in rec_ref], nt),
                   rd_ddot=stack([x.rd_ddot for x in rec_ref], nt),
                   s=np.array([x.s for x in rec_ref], dtype=float),
                   sdot=np.array([x.sdot for x in rec_ref], dtype=float),
@@ -258,12 +253,16 @@ class _Diverged(Exception):
 
 def _loop(rows: int, plant: Plant, controller: Controller, trajectory: Trajectory,
           pending: list[Change], applied_changes: list[Change], tau_bound: float,
-          quiet2: float, rec_t: list[int],
+          quiet: float, rec_t: list[int],
           rec_state: list[tuple[FloatArray, FloatArray, FloatArray]],
           rec_ref: list[Reference], rec_k: list[float], rec_out: list[LawOutput | None],
           rec_sat: list[bool]) -> None:
     """The steps of :func:`run_headless`, appending one row per step to the ``rec_*``
-    lists; raises :class:`_Diverged` after recording the diverging row."""
+    lists; raises :class:`_Diverged` after recording the diverging row.
+
+    ``quiet`` = min(smallest effort limit, tau_bound) [N m]: a torque with ||tau|| under
+    it needs neither saturation nor a divergence check."""
+    quiet2 = quiet * quiet
     for i in range(rows):
         now = plant.t_ns
         while pending and pending[0].t_ns <= now:
@@ -273,7 +272,8 @@ def _loop(rows: int, plant: Plant, controller: Controller, trajectory: Trajector
                                                         change.value)
             elif change.name == "tau_bound":
                 tau_bound = float(coerce("tau_bound", change.value))  # type: ignore[arg-type]
-                quiet2 = min(plant.limit_min, tau_bound) ** 2
+                quiet = min(plant.limit_min, tau_bound)
+                quiet2 = quiet * quiet
             else:
                 raise ConfigError(f"parameter '{change.name}' cannot change during a run",
                                   name=change.name)
@@ -292,7 +292,7 @@ def _loop(rows: int, plant: Plant, controller: Controller, trajectory: Trajector
         rec_out.append(out)
         tau = out.tau
         if tau @ tau <= quiet2:                # the common case: one dot product
-            peak = None
+            peak = quiet                       # max |tau| <= ||tau|| <= quiet
         else:
             peak = float(np.abs(tau).max())
             if not math.isfinite(peak) or peak > tau_bound:
@@ -301,7 +301,7 @@ def _loop(rows: int, plant: Plant, controller: Controller, trajectory: Trajector
                                 f"t = {ns_to_s(now):.4f} s" if math.isfinite(peak)
                                 else f"non-finite torque at t = {ns_to_s(now):.4f} s")
         if i == rows - 1:
-            rec_sat.append(plant.saturate(tau, peak)[1] if peak is not None else False)
+            rec_sat.append(plant.saturate(tau, peak)[1])
             break
         # a non-finite state after this step makes the next controller.step raise LawError
-        rec_sat.append(plant.step(tau, peak) if peak is not None else plant.step_free(tau))
+        rec_sat.append(plant.step(tau, peak))

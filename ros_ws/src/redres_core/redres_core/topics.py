@@ -37,8 +37,8 @@ CONTROLLER_STATE_FIELDS: tuple[str, ...] = (
 )
 
 def controller_state_values(*, k: float, cond: float, task_error: float,
-                            r: "tuple[float, float] | list[float]",
-                            rdd_cmd: "tuple[float, float] | list[float]", damping: bool,
+                            r: tuple[float, float] | list[float],
+                            rdd_cmd: tuple[float, float] | list[float], damping: bool,
                             gravity: bool, robust: bool, saturated: bool) -> list[float]:
     """One ``/redres/controller_state`` row, in :data:`CONTROLLER_STATE_FIELDS` order.
 

@@ -11,14 +11,14 @@ or use :class:`Recorder` in-process (call :meth:`Recorder.spin_once`; never hand
 to an executor).
 
 Taking messages. One rclpy node subscribes with ``raw=True`` to every topic of
-:data:`redres_core.topics.TOPIC_TYPES`. No executor runs its subscriptions: the recorder
-waits on them with an rcl wait set (one wake-up per burst, :data:`TAKE_BATCH_S`) and takes
-each message with ``rcl_take_serialized_message`` (librcl through ctypes,
-:class:`RawTaker`), which yields
+:data:`RECORDED_TYPES` (the contract, :data:`redres_core.topics.TOPIC_TYPES`, plus
+``/rosout``). No executor runs its subscriptions: the recorder waits on them with an rcl
+wait set (one wake-up per burst, :data:`TAKE_BATCH_S`) and takes each message with
+``rcl_take_serialized_message`` (librcl through ctypes, :class:`RawTaker`), which yields
 the CDR bytes *and* the message's ``rmw_message_info_t`` with the publisher's GID. (rclpy's
 own MessageInfo, a subscription callback's optional second argument, has no GID in rclpy
 7.1: only timestamps and sequence numbers; and the EventsExecutor fails on such callbacks
-with a SystemError.) The bytes go to :meth:`redres_bag.bagio.BagWriter.write_raw`;
+with a SystemError.) The bytes go to :meth:`redres_bag.BagWriter.write_raw`;
 nothing is deserialized on the hot path. QoS: the contract's reliable / KEEP_ALL /
 transient-local (a reader that matches a writer late still gets its history; a *volatile*
 publisher does not match it), and rclpy's parameter-events QoS for ``/parameter_events``.
@@ -43,7 +43,8 @@ included, announces its parameters once at start-up; they carry nothing of a run
 count is kept in the bag's ``custom_data`` as :data:`redres_core.topics.META_FOREIGN`
 (``metadata.yaml`` and an MCAP metadata record ``redres``; updated when it changes and at
 close), so that the run's verdict says ``foreign_data``. Without a members file every
-publisher is accepted and no count is written.
+publisher is accepted and no count is written (``redres record``,
+:mod:`redres_recorder.byhand`, records a graph started by hand this way).
 
 ``--start-on-clock``: the bag is created at the first ``/clock`` of an accepted publisher;
 until then accepted messages (the nodes' start-up ``/diagnostics``) are held in memory. A
@@ -91,10 +92,14 @@ from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
+import redres_bag as bagio
 from redres_core import topics as T
 
-from redres_bag import bagio
-
+#: the nodes' log messages (rcl's rosout publisher; stamped in wall-clock time, so logged at
+#: the latest ``/clock``). Not a step topic: no per-step count applies to it.
+ROSOUT = "/rosout"
+#: topic -> ROS type of everything recorded by default: the contract plus ``/rosout``.
+RECORDED_TYPES: dict[str, str] = {**T.TOPIC_TYPES, ROSOUT: "rcl_interfaces/msg/Log"}
 #: stamps at or above this [ns] (~11.6 days) are wall-clock time, not simulated time.
 WALL_CLOCK_NS = 10**15
 EXPECTED_WAIT_S = 3.0
@@ -296,7 +301,7 @@ class Recorder:
     Args:
         out: bag directory to create (must not exist).
         custom_data: bag ``custom_data`` (str -> str).
-        topic_types: topic -> ROS type to record (default: the whole contract).
+        topic_types: topic -> ROS type to record (default: :data:`RECORDED_TYPES`).
         context: rclpy context (initialized by the caller; None: rclpy's default).
         all_parameter_events: also keep declaration-only parameter events.
         node_name: name of the recorder node.
@@ -312,12 +317,17 @@ class Recorder:
                  start_on_clock: bool = False) -> None:
         from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
         from rclpy.node import Node
-        from rclpy.qos import (DurabilityPolicy, HistoryPolicy, QoSProfile,
-                               ReliabilityPolicy, qos_profile_parameter_events)
+        from rclpy.qos import (
+            DurabilityPolicy,
+            HistoryPolicy,
+            QoSProfile,
+            ReliabilityPolicy,
+            qos_profile_parameter_events,
+        )
 
         self.out = Path(out)
         self.node_name = node_name
-        self.topic_types = dict(topic_types if topic_types is not None else T.TOPIC_TYPES)
+        self.topic_types = dict(topic_types if topic_types is not None else RECORDED_TYPES)
         self.all_parameter_events = all_parameter_events
         self.members_file = Path(members_file) if members_file is not None else None
         self.start_on_clock = bool(start_on_clock) and T.CLOCK in self.topic_types
@@ -762,14 +772,14 @@ def main(argv: list[str] | None = None) -> int:
             print(f"redres recorder: error: custom data file {args.custom_data_file}: {err}",
                   file=sys.stderr)
             return 2
-    topic_types = dict(T.TOPIC_TYPES)
+    topic_types = dict(RECORDED_TYPES)
     if args.topics:
         wanted = [t.strip() for t in args.topics.split(",") if t.strip()]
-        unknown = [t for t in wanted if t not in T.TOPIC_TYPES]
+        unknown = [t for t in wanted if t not in RECORDED_TYPES]
         if unknown:
             print(f"redres recorder: error: unknown topics {unknown}", file=sys.stderr)
             return 2
-        topic_types = {t: T.TOPIC_TYPES[t] for t in wanted}
+        topic_types = {t: RECORDED_TYPES[t] for t in wanted}
     if args.members_file:
         try:
             read_members(Path(args.members_file))

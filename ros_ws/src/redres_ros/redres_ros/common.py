@@ -40,17 +40,19 @@ from rclpy.clock import Clock as RclpyClock
 from rclpy.clock import ClockType
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
-from rclpy.task import Future
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.task import Future
+from sensor_msgs.msg import JointState
+
 from redres_core import topics
 from redres_core.errors import ExitCode, RedresError
-from sensor_msgs.msg import JointState
+from redres_ros.rclpy_private import clock_subscription
 
 #: QoS of every redres step topic: reliable, KEEP_ALL, TRANSIENT_LOCAL. Transient-local
 #: because with volatile durability a message published as soon as the *writer* sees its
-#: reader can still be lost while the reader has not matched the writer yet (11 of 30
-#: fresh lockstep start-ups lost a step-0 message, docs/notes/ros-transport.md §6); a
-#: transient-local reader gets it from the writer's history when it matches. Volatile
+#: reader can still be lost while the reader has not matched the writer yet
+#: (docs/notes/ros-transport.md §6); a transient-local reader gets it from the writer's
+#: history when it matches. Volatile
 #: readers (a viewer) stay compatible and simply see live data.
 RELIABLE_ALL = QoSProfile(history=HistoryPolicy.KEEP_ALL, depth=1,
                           reliability=ReliabilityPolicy.RELIABLE,
@@ -304,8 +306,7 @@ def guard_time_source(node: Node, drops: Drops | None = None) -> None:
     the node. The wrapper drops such messages (counted as ``clock_bad_stamp`` when
     ``drops`` is given) and never lets the TimeSource raise.
     """
-    source = getattr(node, "_time_source", None)
-    sub = getattr(source, "_clock_sub", None)
+    sub = clock_subscription(node)
     if sub is None or getattr(sub.callback, "_redres_guarded", False):
         return
     inner = sub.callback
@@ -327,7 +328,7 @@ def guard_time_source(node: Node, drops: Drops | None = None) -> None:
 
 
 def make_executor() -> rclpy.executors.Executor:
-    """The EventsExecutor (about 3x the SingleThreadedExecutor's rate here).
+    """The EventsExecutor (the fastest rclpy executor: docs/notes/ros-transport.md).
 
     ``REDRES_EXECUTOR=single`` selects rclpy's SingleThreadedExecutor instead.
     """

@@ -11,14 +11,29 @@ from __future__ import annotations
 from collections.abc import Callable, Sequence
 from typing import Any
 
-from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
-                                ParameterType, SetParametersResult)
+from rcl_interfaces.msg import (
+    FloatingPointRange,
+    IntegerRange,
+    ParameterDescriptor,
+    ParameterType,
+    SetParametersResult,
+)
 from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValueException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
+
 from redres_core.errors import ConfigError
-from redres_core.params import (ROS_BUILTIN_PARAMS, SCHEMA, ParamSpec, ParamType, ParamValue,
-                                coerce, defaults, node_params)
+from redres_core.params import (
+    ROS_BUILTIN_PARAMS,
+    SCHEMA,
+    ParamSpec,
+    ParamType,
+    ParamValue,
+    coerce,
+    defaults,
+    node_params,
+)
+from redres_ros.rclpy_private import parameter_overrides
 
 _ROS_TYPES = {
     ParamType.BOOL: ParameterType.PARAMETER_BOOL,
@@ -71,7 +86,7 @@ def declare_schema_params(node: Node, node_name: str) -> dict[str, ParamValue]:
         NodeConfigError: naming the parameter.
     """
     node.add_pre_set_parameters_callback(integers_to_doubles)
-    overrides = getattr(node, "_parameter_overrides", {})
+    overrides = parameter_overrides(node)
     unknown = sorted(name for name in overrides
                      if name not in SCHEMA and name not in ROS_BUILTIN_PARAMS
                      and not name.startswith("qos_overrides."))

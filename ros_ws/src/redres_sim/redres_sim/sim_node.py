@@ -50,18 +50,33 @@ import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.node import Node
 from rclpy.task import Future
+from rosgraph_msgs.msg import Clock
+from sensor_msgs.msg import JointState
+from std_srvs.srv import Trigger
+
 from redres_core import topics
 from redres_core.model import robot_from_params
 from redres_core.params import NODE_CONTROLLER, NODE_SIM, check_lengths
 from redres_core.sim import Plant, n_steps
 from redres_core.verdict import FACTS_KEY, RunFacts
-from redres_ros.common import (ERROR, EXIT_OK, EXIT_TIMEOUT, OK, RELIABLE_ALL, WARN,
-                               DiagnosticsPublisher, Drops, Stats, Throttle, drop_values,
-                               joint_state, run_node, to_stamp, valid_stamp_ns)
+from redres_ros.common import (
+    ERROR,
+    EXIT_OK,
+    EXIT_TIMEOUT,
+    OK,
+    RELIABLE_ALL,
+    WARN,
+    DiagnosticsPublisher,
+    Drops,
+    Stats,
+    Throttle,
+    drop_values,
+    joint_state,
+    run_node,
+    to_stamp,
+    valid_stamp_ns,
+)
 from redres_ros.params import declare_schema_params, validate_update
-from rosgraph_msgs.msg import Clock
-from sensor_msgs.msg import JointState
-from std_srvs.srv import Trigger
 
 #: joint damping of the safe behaviour (realtime watchdog) [N m s/rad]
 SAFE_DAMPING = 20.0

@@ -21,17 +21,30 @@ from collections.abc import Sequence
 
 from builtin_interfaces.msg import Duration
 from rclpy.node import Node
+from rosgraph_msgs.msg import Clock
+from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
+
 from redres_core import topics
 from redres_core.model import robot_from_params
 from redres_core.params import NODE_TRAJ, check_lengths
 from redres_core.sim import n_steps
 from redres_core.traj import trajectory_from_params
-from redres_ros.common import (LATEST_ONLY, OK, RELIABLE_ALL, WARN, DiagnosticsPublisher,
-                               Drops, Stats, drop_values, f64, guard_time_source, run_node,
-                               to_stamp, valid_stamp_ns)
+from redres_ros.common import (
+    LATEST_ONLY,
+    OK,
+    RELIABLE_ALL,
+    WARN,
+    DiagnosticsPublisher,
+    Drops,
+    Stats,
+    drop_values,
+    f64,
+    guard_time_source,
+    run_node,
+    to_stamp,
+    valid_stamp_ns,
+)
 from redres_ros.params import declare_schema_params, validate_update
-from rosgraph_msgs.msg import Clock
-from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
 #: drop reasons of ``/clock`` (``clock_bad_stamp``: refused for the ROS time source)
 CLOCK_DROPS = ("bad_stamp", "off_grid", "after_end", "duplicate", "backwards", "jump",

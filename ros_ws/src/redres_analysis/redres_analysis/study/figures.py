@@ -1,0 +1,166 @@
+"""The study's figures: the seed's single-run figures (made in the run workers) and the
+overlay groups (:func:`figure_groups`, :func:`render_overlays`)."""
+
+from __future__ import annotations
+
+from collections.abc import Iterable, Mapping, Sequence
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from .claims import SEED_K, Table
+from .grid import RunSpec
+
+# ======================================================================================
+# running
+# ======================================================================================
+
+#: single-run figures: kind -> plots function name.
+SINGLE_FIGURES = {"tau": "fig_tau", "joints": "fig_joints", "error": "fig_task_error",
+                  "cond": "fig_cond", "path": "fig_path"}
+
+
+def _render_single(series: Any, kinds: Iterable[str], fig_dir: Path, rid: str
+                   ) -> dict[str, str]:
+    from redres_analysis import plots
+
+    out: dict[str, str] = {}
+    for kind in kinds:
+        fig = getattr(plots, SINGLE_FIGURES[kind])(series)
+        name = f"{rid}__{kind}.png"
+        plots.save(fig, fig_dir / name)
+        out[kind] = name
+    return out
+
+
+# ======================================================================================
+# figures of the report
+# ======================================================================================
+
+
+@dataclass
+class FigureGroup:
+    """A block of the report re-making a set of the seed's figures."""
+
+    title: str
+    seed: str
+    text: str
+    single: list[tuple[tuple[Any, ...], list[str]]]       # (run key, kinds)
+    overlays: list[tuple[str, str, list[tuple[tuple[Any, ...], str]]]] = field(
+        default_factory=list)                               # (file stem, kind, [(key, label)])
+
+
+def figure_groups() -> list[FigureGroup]:
+    """The seed's figures (sections 4-6) as run keys (scenario, gravity, damping, k, pinv)."""
+    def per_k(sc: str, g: bool) -> list[tuple[tuple[Any, ...], list[str]]]:
+        return [((sc, g, False, k, "robust"), ["tau", "joints"]) for k in SEED_K]
+
+    def err_overlay(stem: str, sc: str, g: bool) -> tuple[str, str, list[Any]]:
+        return (stem, "overlay_error", [((sc, g, False, k, "robust"), f"k = {k:g}")
+                                        for k in SEED_K])
+
+    return [
+        FigureGroup("Linear path, no gravity", "seed §4.2.1, figures 8–15",
+                    "τ(t) and q(t) for k = −1, 0, 1, 2 (no damping), then the task errors "
+                    "overlaid.", per_k("linear", False),
+                    [err_overlay("linear_nogravity_error", "linear", False)]),
+        FigureGroup("Linear path, with gravity", "seed §4.2.2, figures 16–23",
+                    "τ(t) and q(t) for k = −1, 0, 1, 2 (no damping), then the task errors.",
+                    per_k("linear", True),
+                    [err_overlay("linear_gravity_error", "linear", True)]),
+        FigureGroup("Circular path, no gravity", "seed §4.4, figures 27–34",
+                    "τ(t) and q(t) for k = −1, 0, 1, 2 (no damping), then the task errors.",
+                    per_k("circular", False),
+                    [err_overlay("circular_nogravity_error", "circular", False)]),
+        FigureGroup("Circular path, with gravity", "seed §4.4.1, figures 35–42",
+                    "τ(t) and q(t) for k = −1, 0, 1, 2 (no damping), the task errors, and "
+                    "the end-effector path of k = −1.",
+                    per_k("circular", True) + [(("circular", True, False, -1.0, "robust"),
+                                                ["path"])],
+                    [err_overlay("circular_gravity_error", "circular", True)]),
+        FigureGroup("Hold task against gravity, without and with damping",
+                    "seed §5, figures 43–46",
+                    "k = 2: τ(t) and q(t) without damping, then with damping, then both "
+                    "torques overlaid.",
+                    [(("hold", True, False, 2.0, "robust"), ["tau", "joints"]),
+                     (("hold", True, True, 2.0, "robust"), ["tau", "joints"])],
+                    [("hold_damping_tau", "overlay_tau",
+                      [(("hold", True, False, 2.0, "robust"), "damping off"),
+                       (("hold", True, True, 2.0, "robust"), "damping on")])]),
+        FigureGroup("k = −3", "seed §6, figures 47–48",
+                    "Linear path, no gravity, no damping.",
+                    [(("linear", False, False, -3.0, "robust"), ["tau", "joints"])]),
+        FigureGroup("k = 20: literal vs robust evaluation of J#", "seed §6, figures 49–50",
+                    "Linear path, no gravity, no damping. The literal evaluation (the seed's "
+                    "formula) first: τ, q and task error until it stops; then the robust "
+                    "evaluation of the same law: τ, q, and the condition number of "
+                    "J M^18 Jᵀ along the run (compare with 1/eps ≈ 4.5e15).",
+                    [(("linear", False, False, 20.0, "literal"), ["tau", "joints", "error"]),
+                     (("linear", False, False, 20.0, "robust"), ["tau", "joints", "cond"])]),
+    ]
+
+
+def _spec_key(spec: RunSpec, params: Mapping[str, Any]) -> tuple[Any, ...]:
+    return (spec.scenario, bool(params["gravity"]), bool(params["damping"]),
+            float(params["k"]), str(params["pinv"]))
+
+
+def single_figure_plan(specs: Sequence[RunSpec], params: Sequence[Mapping[str, Any]]
+                       ) -> dict[str, list[str]]:
+    """Run id -> figure kinds to draw in its worker (first run of each key)."""
+    first: dict[tuple[Any, ...], str] = {}
+    for spec, p in zip(specs, params):
+        first.setdefault(_spec_key(spec, p), spec.id)
+    plan: dict[str, list[str]] = {}
+    for group in figure_groups():
+        for key, kinds in group.single:
+            rid = first.get(key)
+            if rid is not None:
+                have = plan.setdefault(rid, [])
+                have += [kd for kd in kinds if kd not in have]
+    return plan
+
+
+def _render_overlay(task: Mapping[str, Any]) -> tuple[str, str | None]:
+    from redres_analysis import plots
+    from redres_analysis.analysis import series_from_bag
+    from redres_bag import read_bag
+
+    try:
+        series = [series_from_bag(read_bag(bag), label=label) for bag, label in task["runs"]]
+        fn = plots.fig_overlay_error if task["kind"] == "overlay_error" else \
+            plots.fig_overlay_tau
+        plots.save(fn(series), task["file"])
+        return task["file"], None
+    except Exception as err:  # noqa: BLE001
+        return task["file"], f"{type(err).__name__}: {err}".splitlines()[0]
+
+
+def render_overlays(rows: Sequence[Mapping[str, Any]], out_dir: Path, *, jobs: int
+                    ) -> tuple[dict[str, str], list[str]]:
+    """Draw the overlay figures from the bags; ``(stem -> file name, errors)``."""
+    t = Table(rows)
+    tasks = []
+    for group in figure_groups():
+        for stem, kind, members in group.overlays:
+            runs = []
+            for key, label in members:
+                r = t.find(*key)
+                if r is not None:
+                    runs.append((str(out_dir / r["bag"]), label))
+            if len(runs) >= 2:
+                tasks.append({"file": str(out_dir / "figures" / f"{stem}.png"),
+                              "kind": kind, "runs": runs, "stem": stem})
+    made, errors = {}, []
+    if jobs > 1 and len(tasks) > 1:
+        with ProcessPoolExecutor(max_workers=min(jobs, len(tasks))) as pool:
+            results = list(pool.map(_render_overlay, tasks))
+    else:
+        results = [_render_overlay(task) for task in tasks]
+    for task, (file, err) in zip(tasks, results):
+        if err is None:
+            made[task["stem"]] = Path(file).name
+        else:
+            errors.append(f"{Path(file).name}: {err}")
+    return made, errors

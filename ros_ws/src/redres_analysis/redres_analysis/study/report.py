@@ -1,0 +1,380 @@
+"""The study's report: ``metrics.csv``/``metrics.json``/``claims.json``, ``report.md``
+(figures as relative links) and ``report.html`` (one self-contained file, figures as
+base64 data URIs); :func:`write_outputs`.
+"""
+
+from __future__ import annotations
+
+import base64
+import csv
+import datetime as _dt
+import html
+import json
+import math
+import re
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+from .claims import (
+    CONFIRMED,
+    NOT_CONFIRMED,
+    NOT_TESTED,
+    Table,
+    Verdict,
+    _cause_text,
+    exactness,
+    followed,
+    run_key,
+)
+from .figures import figure_groups
+from .grid import Grid
+from .metrics import (
+    EXACT_DPS,
+    EXACT_SAMPLES,
+    LATE_FRACTION,
+    REVERSAL_FRACTION,
+    REVERSAL_Q_MIN,
+    TRACK_TOL,
+)
+from .recommendation import KScore
+from .values import _fmt, _jsonable
+
+#: metric table columns of the report: (key, header).
+TABLE_COLUMNS: tuple[tuple[str, str], ...] = (
+    ("scenario", "path"), ("gravity", "gravity"), ("damping", "damping"), ("k", "k"),
+    ("pinv", "J#"), ("max_abs_tau", "max|τ| [N·m]"), ("rms_tau", "rms‖τ‖ [N·m]"),
+    ("max_task_error", "max err [m]"), ("max_abs_qdot", "max|q̇| [rad/s]"),
+    ("tau_reversals", "τ rev."), ("q_reversals", "q rev."),
+    ("late_speed_max", "late ‖q̇‖ [rad/s]"), ("max_cond", "max cond"),
+    ("pinv_disagreement", "lit/rob diff"), ("exact_error", "err vs exact"),
+    ("t_end", "t_end [s]"), ("diverged", "diverged"),
+)
+
+CSV_COLUMNS: tuple[str, ...] = (
+    "id", "scenario", "variant", "path", "gravity", "damping", "k", "pinv", "duration",
+    "max_abs_tau", "rms_tau", "tau_min", "tau_max", "peak_to_rms", "effort",
+    "max_task_error", "final_task_error", "max_abs_qdot", "peak_speed", "late_speed_max",
+    "late_speed_rms", "late_null_speed_rms", "null_space_speed_max", "null_space_speed_rms",
+    "tau_reversals", "q_reversals", "max_cond", "min_cond", "cond0", "pinv_disagreement",
+    "exact_error", "exact_error_finite", "diverged", "diverged_reason", "t_end", "steps",
+    "sim_s", "run_s", "source", "bag",
+    "error",
+)
+
+
+def _cell(key: str, value: Any) -> str:
+    if key in ("gravity", "damping"):
+        return "on" if value else "off"
+    if key == "diverged":
+        return "yes" if value else ""
+    return _fmt(value)
+
+
+class Doc:
+    """A tiny document model rendered to Markdown and to self-contained HTML."""
+
+    def __init__(self) -> None:
+        self.blocks: list[tuple[Any, ...]] = []
+
+    def h(self, level: int, text: str, anchor: str | None = None) -> None:
+        self.blocks.append(("h", level, text, anchor))
+
+    def p(self, text: str) -> None:
+        self.blocks.append(("p", text))
+
+    def ul(self, items: Sequence[str]) -> None:
+        self.blocks.append(("ul", list(items)))
+
+    def table(self, headers: Sequence[str], rows: Sequence[Sequence[str]],
+              classes: Sequence[str] | None = None) -> None:
+        self.blocks.append(("table", list(headers), [list(r) for r in rows],
+                            list(classes) if classes else None))
+
+    def img(self, rel: str, caption: str) -> None:
+        self.blocks.append(("img", rel, caption))
+
+    def raw_md(self) -> str:
+        out: list[str] = []
+        for b in self.blocks:
+            kind = b[0]
+            if kind == "h":
+                out.append("#" * b[1] + " " + b[2] + "\n")
+            elif kind == "p":
+                out.append(b[1] + "\n")
+            elif kind == "ul":
+                out.append("\n".join(f"- {it}" for it in b[1]) + "\n")
+            elif kind == "table":
+                headers, rows = b[1], b[2]
+                esc = [[c.replace("|", "\\|") for c in r] for r in [headers, *rows]]
+                out.append("| " + " | ".join(esc[0]) + " |")
+                out.append("|" + "|".join("---" for _ in headers) + "|")
+                out += ["| " + " | ".join(r) + " |" for r in esc[1:]]
+                out.append("")
+            elif kind == "img":
+                out.append(f"![{b[2]}]({b[1]})\n\n*{b[2]}*\n")
+        return "\n".join(out)
+
+    def html(self, title: str, figure_dir: Path) -> str:
+        def inline(text: str) -> str:
+            s = html.escape(text)
+            s = re.sub(r"\*\*(.+?)\*\*", r"<strong>\1</strong>", s)
+            s = re.sub(r"`(.+?)`", r"<code>\1</code>", s)
+            s = re.sub(r"(?<![\w*])\*(?!\s)(.+?)(?<!\s)\*(?![\w*])", r"<em>\1</em>", s)
+            return s
+
+        parts = [f"<!DOCTYPE html>\n<html lang=\"en\"><head><meta charset=\"utf-8\">"
+                 f"<title>{html.escape(title)}</title><style>{_CSS}</style></head><body>"]
+        for b in self.blocks:
+            kind = b[0]
+            if kind == "h":
+                anchor = f' id="{html.escape(b[3])}"' if b[3] else ""
+                parts.append(f"<h{b[1]}{anchor}>{inline(b[2])}</h{b[1]}>")
+            elif kind == "p":
+                parts.append(f"<p>{inline(b[1])}</p>")
+            elif kind == "ul":
+                parts.append("<ul>" + "".join(f"<li>{inline(i)}</li>" for i in b[1])
+                             + "</ul>")
+            elif kind == "table":
+                headers, rows, classes = b[1], b[2], b[3]
+                head = "".join(f"<th>{inline(c)}</th>" for c in headers)
+                body = []
+                for i, r in enumerate(rows):
+                    cls = f' class="{classes[i]}"' if classes and classes[i] else ""
+                    body.append(f"<tr{cls}>" + "".join(f"<td>{inline(c)}</td>" for c in r)
+                                + "</tr>")
+                parts.append(f"<div class=\"tw\"><table><thead><tr>{head}</tr></thead>"
+                             f"<tbody>{''.join(body)}</tbody></table></div>")
+            elif kind == "img":
+                file = figure_dir.parent / b[1]
+                try:
+                    data = base64.b64encode(file.read_bytes()).decode("ascii")
+                    src = f"data:image/png;base64,{data}"
+                    parts.append(f"<figure><img alt=\"{html.escape(b[2])}\" src=\"{src}\">"
+                                 f"<figcaption>{inline(b[2])}</figcaption></figure>")
+                except OSError:
+                    parts.append(f"<p class=\"missing\">(figure {html.escape(b[1])} "
+                                 "missing)</p>")
+        parts.append("</body></html>\n")
+        return "\n".join(parts)
+
+
+_CSS = """
+body{font-family:system-ui,-apple-system,Segoe UI,Roboto,sans-serif;max-width:1100px;
+margin:2em auto;padding:0 1em;color:#222;line-height:1.45}
+h1{border-bottom:2px solid #444}h2{border-bottom:1px solid #bbb;margin-top:2em}
+table{border-collapse:collapse;font-size:.85em;margin:.5em 0}
+th,td{border:1px solid #ccc;padding:.2em .45em;text-align:left;vertical-align:top}
+th{background:#f0f0f0;position:sticky;top:0}.tw{overflow-x:auto}
+tr.confirmed td:first-child{border-left:5px solid #2a8f3c}
+tr.not-confirmed td:first-child{border-left:5px solid #c0392b}
+tr.not-tested td:first-child{border-left:5px solid #999}
+figure{margin:1em 0}figure img{max-width:100%;border:1px solid #ddd}
+figcaption{font-size:.85em;color:#555}code{background:#f4f4f4;padding:0 .2em}
+.missing{color:#a00}
+"""
+
+
+def _numbers_text(numbers: Sequence[tuple[str, Any, str]]) -> str:
+    return "; ".join(f"{label} = {_fmt(value)}{(' ' + unit) if unit and unit != '×' else ''}"
+                     f"{'×' if unit == '×' else ''}" for label, value, unit in numbers)
+
+
+def _values_text(values: Sequence[Any]) -> str:
+    return "{" + ", ".join(("on" if v else "off") if isinstance(v, bool) else _fmt(v)
+                           for v in values) + "}"
+
+
+def _grid_text(grid: Grid) -> str:
+    axes = "; ".join(f"{n} ∈ {_values_text(vals)}" for n, vals in grid.axes.items())
+    text = f"Axes: {axes}."
+    if grid.set:
+        text += " Set for every run: " + ", ".join(
+            f"{k} = {_values_text([v])[1:-1]}" for k, v in grid.set.items()) + "."
+    for var in grid.variants:
+        sets = ", ".join(f"{k} = {_values_text([v])[1:-1]}" for k, v in var.set.items())
+        where = ", ".join(f"{n} ∈ {_values_text(xs)}" for n, xs in var.axes.items())
+        text += f" Variant `{var.name}`: {sets}" + (f" for {where}" if where else "") + "."
+    return text
+
+
+def build_report(grid: Grid, rows: Sequence[Mapping[str, Any]], verdicts: Sequence[Verdict],
+                 scores: Sequence[KScore], advice: str, overlays: Mapping[str, str], *,
+                 timings: Mapping[str, float], mode: str, errors: Sequence[str] = ()
+                 ) -> Doc:
+    """The report's document (rendered by :meth:`Doc.raw_md` and :meth:`Doc.html`)."""
+    t = Table(rows)
+    doc = Doc()
+    doc.h(1, f"redres study: {grid.name}")
+    ok_rows = [r for r in rows if not r.get("error")]
+    n_conf = sum(v.status == CONFIRMED for v in verdicts)
+    n_not = sum(v.status == NOT_CONFIRMED for v in verdicts)
+    n_nt = sum(v.status == NOT_TESTED for v in verdicts)
+    doc.p(f"{len(rows)} runs ({'through `redres launch`' if mode == 'ros' else 'headless'}) "
+          f"of the grid `{grid.path.name}` on {', '.join(grid.scenarios)}; "
+          f"{len(rows) - len(ok_rows)} failed. Claims: {n_conf} confirmed, {n_not} not "
+          f"confirmed, {n_nt} not tested. Generated "
+          f"{_dt.datetime.now().strftime('%Y-%m-%d %H:%M:%S')}.")
+    if grid.description:
+        doc.p(grid.description)
+    doc.p(_grid_text(grid))
+    doc.p("Definitions used by the verdicts: a run *follows the path* when it does not "
+          f"diverge and its task error ‖r_d − f(q)‖ stays below {_fmt(TRACK_TOL)} m; "
+          "*reversals* count the turning points of each joint's τ (or q) whose swing "
+          f"exceeds {int(REVERSAL_FRACTION * 100)} % of that signal's 2–98 percentile range "
+          f"(q: at least {REVERSAL_Q_MIN} rad), summed over the joints (an oscillation "
+          f"count); *late* = the last {int(LATE_FRACTION * 100)} % of the run; *lit/rob diff* "
+          "= max over the run's states of ‖τ_literal − τ_robust‖ / max(‖τ_robust‖, 1 N·m), "
+          "both J# evaluations on the same state (∞: the literal one is not finite); *err "
+          "vs exact* (runs whose cond exceeds 1/eps) = the same relative difference between "
+          f"the run's torques and the law with J# in {EXACT_DPS}-digit arithmetic on "
+          f"{EXACT_SAMPLES} sampled states and the last three. A run "
+          "*diverges* when |τ| exceeds tau_bound or turns non-finite; it then stops.")
+    if errors:
+        doc.h(2, "Failures")
+        doc.ul(errors)
+
+    # --- claims
+    doc.h(2, "Claims of the seed (sections 4–6) and verdicts", "claims")
+    doc.table(["claim", "§", "verdict", "in short (numbers below)"],
+              [[v.id, v.section, v.status, v.detail] for v in verdicts],
+              classes=[v.status.replace(" ", "-") for v in verdicts])
+    for v in verdicts:
+        doc.h(3, f"{v.id} — {v.status}", f"claim-{v.id}")
+        who = "Our explanation" if v.id.endswith("*") else "Seed"
+        doc.p(f"**{who} (§{v.section}):** {v.claim}")
+        doc.p(f"**Criterion:** {v.criterion}")
+        if v.numbers:
+            doc.p(f"**Measured:** {_numbers_text(v.numbers)}.")
+        doc.p(f"**Verdict: {v.status}** — {v.detail}.")
+    k20 = next((v for v in verdicts if v.id == "6-f*"), None)
+    if k20 is not None and k20.status == CONFIRMED:
+        num = {label: value for label, value, _ in k20.numbers}
+
+        def pick(prefix: str) -> str:
+            return next((_fmt(v) for k, v in num.items() if k.startswith(prefix)), "—")
+
+        doc.p("**On k = 20.** The seed's k = 20 result belongs to floating point, not to "
+              "the law. Evaluated as written, J# = M^18 Jᵀ (J M^18 Jᵀ)⁻¹ inverts a 2×2 "
+              f"matrix whose condition number is at least {pick('smallest cond')} at the "
+              f"start (1/eps = {pick('1/eps')}), so its inverse has no correct digit: the "
+              "literal torques are off the law (evaluated in "
+              f"{EXACT_DPS}-digit arithmetic on the same states) by at least "
+              f"{pick('smallest error of a literal')} (relative) from the first steps, and every "
+              f"literal run stops within {pick('latest stop')} s. The same law evaluated in "
+              "the eigenbasis of M (scaled, graded SVD, never forming J M^18 Jᵀ) matches "
+              f"the {EXACT_DPS}-digit law to {pick('largest error of a robust')} and, in "
+              "the seed's setting (linear path, no gravity), follows the path with a task "
+              f"error of {pick('robust k=20 (linear, no gravity): max task')} m and torques "
+              "like those of k = 2 (6-f).")
+        lost = [r for r in t.rows if r["pinv"] == "robust" and float(r["k"]) == 20.0
+                and not followed(r)]
+        if lost:
+            exact = [r for r in lost if exactness(r) == "exact"]
+            text = ("Robust k = 20 runs that do lose the path: "
+                    + ", ".join(r["id"] for r in lost) + ". ")
+            if len(exact) == len(lost):
+                text += ("Their torques are the law's on every checked state (within "
+                         f"{_fmt(max(float(r['exact_error']) for r in exact))} of the "
+                         f"{EXACT_DPS}-digit evaluation): those failures are the law's own, "
+                         "not floating point's.")
+            else:
+                text += ("Not all of them were confirmed against the high-precision law: "
+                         + "; ".join(f"{r['id']}: {_cause_text(r)}" for r in lost) + ".")
+            doc.p(text)
+
+    # --- which k
+    doc.h(2, "Which k to use and why", "which-k")
+    doc.p(advice)
+    if scores:
+        doc.table(["k", "failures", "mean rank", "cells first", "max|τ| / best (geo.)",
+                   "max|τ| / best (max)", "worst max|τ| [N·m]", "worst err [m]",
+                   "worst max|q̇| [rad/s]"],
+                  [[_fmt(s.k), f"{s.failures}/{s.cells}", _fmt(s.mean_rank), str(s.firsts),
+                    _fmt(s.geo_peak_ratio), _fmt(s.max_peak_ratio), _fmt(s.worst_peak),
+                    _fmt(s.worst_error), _fmt(s.worst_qdot)] for s in scores])
+        doc.p("Cells: every (path, gravity, damping) combination where the task needs "
+              "torque (the hold task without gravity needs none for any k). Per cell the "
+              "k are ranked by max|τ|, runs that lose the path last; robust J# throughout.")
+
+    # --- figures
+    doc.h(2, "The seed's figures, re-made", "figures")
+    for group in figure_groups():
+        doc.h(3, f"{group.title} ({group.seed})")
+        doc.p(group.text)
+        any_fig = False
+        for key, kinds in group.single:
+            r = t.find(*key)
+            if r is None:
+                doc.p(f"(run {run_key(*key)} not in the grid)")
+                continue
+            for kind in kinds:
+                name = (r.get("figures") or {}).get(kind)
+                if name:
+                    any_fig = True
+                    doc.img(f"figures/{name}",
+                            f"{_FIG_WORD[kind]} — {r['id']} (max|τ| {_fmt(r['max_abs_tau'])} "
+                            f"N·m, max error {_fmt(r['max_task_error'])} m"
+                            + (f", diverged at {_fmt(r['t_end'])} s" if r['diverged'] else "")
+                            + ")")
+        for stem, kind, _ in group.overlays:
+            if stem in overlays:
+                any_fig = True
+                doc.img(f"figures/{overlays[stem]}",
+                        f"{'Task errors' if kind == 'overlay_error' else 'Torques'} overlaid "
+                        f"— {stem}")
+        if not any_fig:
+            doc.p("(no figure: the grid lacks these runs)")
+
+    # --- metrics table
+    doc.h(2, "Metrics of the grid", "metrics")
+    doc.p("One row per run (also in `metrics.csv` and `metrics.json`, with more columns).")
+    doc.table([h for _, h in TABLE_COLUMNS] + ["run"],
+              [[_cell(key, r.get(key, "")) for key, _ in TABLE_COLUMNS] +
+               [f"[{r['id']}]({r['bag']})" if r.get("bag") else r["id"]]
+               for r in ok_rows])
+    doc.h(2, "Timing")
+    doc.p(", ".join(f"{k}: {_fmt(v)} s" for k, v in timings.items()) + ".")
+    return doc
+
+
+_FIG_WORD = {"tau": "τ(t)", "joints": "q(t), q̇(t)", "error": "task error", "cond": "cond(t)",
+             "path": "end-effector path"}
+
+
+def write_outputs(out_dir: Path, grid: Grid, rows: Sequence[Mapping[str, Any]],
+                  verdicts: Sequence[Verdict], scores: Sequence[KScore], advice: str,
+                  overlays: Mapping[str, str], *, timings: Mapping[str, float], mode: str,
+                  errors: Sequence[str] = ()) -> dict[str, Path]:
+    """Write metrics.csv/json, claims.json, report.md and report.html into ``out_dir``."""
+    paths = {name: out_dir / name for name in ("metrics.csv", "metrics.json", "claims.json",
+                                               "report.md", "report.html")}
+    with open(paths["metrics.csv"], "w", newline="", encoding="utf-8") as fh:
+        writer = csv.writer(fh)
+        extra = sorted({k for r in rows for k in r} - set(CSV_COLUMNS) - {"figures"})
+        writer.writerow(list(CSV_COLUMNS) + extra)
+        for r in rows:
+            writer.writerow([_csv(r.get(c, "")) for c in list(CSV_COLUMNS) + extra])
+    meta = {"grid": str(grid.path), "name": grid.name, "mode": mode,
+            "axes": grid.axes, "set": grid.set,
+            "variants": [{"name": v.name, "axes": v.axes, "set": v.set} for v in grid.variants],
+            "timings": dict(timings)}
+    paths["metrics.json"].write_text(json.dumps(_jsonable({**meta, "runs": list(rows)}),
+                                                indent=1) + "\n", encoding="utf-8")
+    paths["claims.json"].write_text(json.dumps(_jsonable({
+        "claims": [v.as_dict() for v in verdicts],
+        "which_k": {"advice": advice, "scores": [s.__dict__ for s in scores]}}),
+        indent=1) + "\n", encoding="utf-8")
+    doc = build_report(grid, rows, verdicts, scores, advice, overlays, timings=timings,
+                       mode=mode, errors=errors)
+    paths["report.md"].write_text(doc.raw_md(), encoding="utf-8")
+    paths["report.html"].write_text(doc.html(f"redres study: {grid.name}",
+                                             out_dir / "figures"), encoding="utf-8")
+    return paths
+
+
+def _csv(value: Any) -> Any:
+    if isinstance(value, float):
+        return repr(value) if math.isfinite(value) else ("nan" if math.isnan(value) else
+                                                         ("inf" if value > 0 else "-inf"))
+    return value
