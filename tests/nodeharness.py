@@ -87,7 +87,8 @@ class Harness:
         self.published[topic] = self.published.get(topic, 0) + 1
 
     def listen(self, topic: str, msg_type: type,
-               callback: Callable[[Any], None] | None = None) -> list[Any]:
+               callback: Callable[[Any], None] | None = None, qos: Any = None) -> list[Any]:
+        """Subscribe (reliable, keep-all, transient-local unless ``qos`` says otherwise)."""
         from redres_ros.common import RELIABLE_ALL
 
         box: list[Any] = self.received.setdefault(topic, [])
@@ -97,7 +98,7 @@ class Harness:
             if callback is not None:
                 callback(msg)
 
-        self.node.create_subscription(msg_type, topic, on_msg, RELIABLE_ALL)
+        self.node.create_subscription(msg_type, topic, on_msg, qos or RELIABLE_ALL)
         return box
 
     def param_client(self, node_name: str) -> Any:

@@ -315,9 +315,14 @@ class Fuzzer(threading.Thread):
                 if not all(math.isfinite(x) for x in m.effort):
                     self.non_finite += 1
 
-            h.listen(T.TORQUE, JointState, on_torque)
+            # best effort: a reliable keep-all reader that falls behind (this thread is busy
+            # in hypothesis on a loaded machine) fills the plant's writer history, and the
+            # plant's publish then fails ("cannot publish data"); the fuzzer only counts
+            from rclpy.qos import qos_profile_sensor_data
+            h.listen(T.TORQUE, JointState, on_torque, qos=qos_profile_sensor_data)
             h.listen(T.CLOCK, Clock, lambda m: clocks.append(m.clock.sec * 10**9
-                                                             + m.clock.nanosec))
+                                                             + m.clock.nanosec),
+                     qos=qos_profile_sensor_data)
             types = {T.CLOCK: Clock, T.JOINT_STATES: JointState, T.TORQUE: JointState,
                      T.REFERENCE: JointTrajectory}
             clients = {n: h.param_client(n) for n in NODES}
