@@ -16,7 +16,6 @@ from __future__ import annotations
 import contextlib
 import io
 import json
-import os
 import signal
 from pathlib import Path
 from typing import Any
@@ -160,20 +159,6 @@ def _env() -> dict[str, str]:
     return env
 
 
-def _processes_mentioning(text: str) -> list[int]:
-    pids = []
-    for entry in Path("/proc").iterdir():
-        if not entry.name.isdigit():
-            continue
-        try:
-            cmdline = (entry / "cmdline").read_bytes().replace(b"\0", b" ").decode()
-        except OSError:
-            continue
-        if text in cmdline and int(entry.name) != os.getpid():
-            pids.append(int(entry.name))
-    return pids
-
-
 @pytest.mark.skipif(not rosutil.have_node_executables(),
                     reason="node executables not installed yet")
 def test_launch_interrupted_by_sigint(tmp_path: Path) -> None:
@@ -212,7 +197,7 @@ def test_launch_interrupted_by_sigint(tmp_path: Path) -> None:
     run_dir = [ln.split("logs kept in ")[1].strip() for ln in err.splitlines()
                if "logs kept in " in ln]
     assert run_dir, err
-    assert _processes_mentioning(run_dir[0]) == []
+    assert rosutil.processes_mentioning(run_dir[0]) == []
 
     # the same bag, read by analyze and compare (with a complete headless bag)
     full = tmp_path / "full"

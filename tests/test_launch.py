@@ -96,21 +96,6 @@ def _redres(env: dict[str, str], *args: str) -> subprocess.CompletedProcess[str]
                           text=True, timeout=60)
 
 
-def _processes_mentioning(text: str) -> list[int]:
-    """PIDs whose command line contains ``text`` (a run-specific path)."""
-    pids = []
-    for entry in Path("/proc").iterdir():
-        if not entry.name.isdigit():
-            continue
-        try:
-            cmdline = (entry / "cmdline").read_bytes().replace(b"\0", b" ").decode()
-        except OSError:
-            continue
-        if text in cmdline and int(entry.name) != os.getpid():
-            pids.append(int(entry.name))
-    return pids
-
-
 def _environ(pid: int) -> list[bytes]:
     try:
         return Path(f"/proc/{pid}/environ").read_bytes().split(b"\0")
@@ -289,7 +274,7 @@ def test_node_death_is_reported(tmp_path):
     with domain() as dom, Procs(tmp_path / "logs", grace=20) as procs:
         launch = procs.start("launch", _launch_cmd(bag, "duration:=5.0"), ros_env(dom))
         _wait_recording(bag, launch)
-        pids = [pid for pid in _processes_mentioning("redres_controller --ros-args")
+        pids = [pid for pid in rosutil.processes_mentioning("redres_controller --ros-args")
                 if f"ROS_DOMAIN_ID={dom}".encode() in _environ(pid)]
         assert len(pids) == 1, pids
         os.kill(pids[0], signal.SIGKILL)
