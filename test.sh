@@ -2,7 +2,8 @@
 # Set up .venv if needed, then run the test suite.
 #   ./test.sh                              # the whole suite (tests/)
 #   ./test.sh -k colcon -x                 # options only: still runs tests/
-#   ./test.sh tests/test_colcon_build.py   # a path given: runs just that
+#   ./test.sh tests/repo/test_colcon_build.py  # a path given: runs just that
+#   ./test.sh -m core                      # a folder's marker: the ROS-free core tests
 set -euo pipefail
 cd "$(dirname "${BASH_SOURCE[0]}")"
 scripts/ensure_venv.sh

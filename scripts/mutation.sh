@@ -5,9 +5,10 @@
 #   scripts/mutation.sh --rev HEAD       # code and tests as committed at HEAD (test files
 #                                        # that HEAD does not have come from the work tree)
 #   scripts/mutation.sh --jobs 1         # parallel mutant runs (default 2)
-#   scripts/mutation.sh --tests "test_law.py test_model.py"   # other test files of tests/
+#   scripts/mutation.sh --tests "core/test_law.py core/test_model.py"  # other files under tests/
 #   scripts/mutation.sh --resume [NAME..] # keep the mutants and their results, refresh the
-#                                        # tests, re-check only NAMEs (mutmut's names or
+#                                        # tests and sources (a function whose text changed
+#                                        # is re-checked), re-check only NAMEs (mutmut's names or
 #                                        # globs, e.g. 'redres_core.sim.*'); no NAME: only
 #                                        # mutants without a result
 #   scripts/mutation.sh --report         # only print the score and survivors of the last run
@@ -33,9 +34,11 @@ TOOL=$BASE/venv
 WORK=$BASE/work
 PROJECT_PY=$ROOT/.venv/bin/python
 # the core tests: pure redres_core, no ROS graph (test_cli_sim runs `redres sim` headless)
-CORE_TESTS=(test_law.py test_model.py test_integrator.py test_traj.py test_params.py
-            test_first_step.py test_core_mutants.py test_metrics.py test_seed_claims.py
-            test_cli_sim.py)
+# (paths under tests/; the copy keeps the folders, so the files' parents[2] is the work dir)
+CORE_TESTS=(core/test_law.py core/test_model.py core/test_integrator.py core/test_traj.py
+            core/test_params.py core/test_first_step.py core/test_core_mutants.py
+            core/test_metrics.py core/test_seed_claims.py core/test_verdict.py
+            cli/test_cli_sim.py)
 
 rev="" jobs=2 resume="" report_only=""
 names=()
@@ -46,7 +49,7 @@ while [ $# -gt 0 ]; do
         --tests) read -r -a CORE_TESTS <<< "$2"; shift 2 ;;
         --resume) resume=1; shift ;;
         --report) report_only=1; shift ;;
-        -h|--help) sed -n '2,24p' "$0"; exit 0 ;;
+        -h|--help) sed -n '2,25p' "$0"; exit 0 ;;
         -*) echo "mutation.sh: unknown option '$1' (see --help)" >&2; exit 2 ;;
         *) names+=("$1"); shift ;;
     esac
@@ -106,6 +109,14 @@ pytest_add_cli_args = -p no:cacheprovider
 pytest_add_cli_args_test_selection = tests/
 EOF
     fi
+    if [ -n "$resume" ]; then
+        # refresh the sources too: mutmut regenerates a changed file's mutants and re-checks
+        # only the functions whose text changed (e.g. a new `# pragma: no mutate`)
+        for f in "$WORK"/src/redres_core/*.py; do
+            src=$PKG/$(basename "$f")
+            take "$src" "$f.new" && { cmp -s "$f.new" "$f" || mv "$f.new" "$f"; rm -f "$f.new"; }
+        done
+    fi
     rm -rf "$WORK/tests"
     for t in "${CORE_TESTS[@]}"; do take "tests/$t" "$WORK/tests/$t"; done
     # the tests must import the mutated copy, never the project's editable install
@@ -117,7 +128,7 @@ CONFTEST
     # exists before the interpreter starts (a missing sys.path entry is cached as absent)
     mkdir -p "$WORK/mutants/src"
     echo "mutation.sh: ${rev:-work tree}: $(ls "$WORK/src/redres_core" | grep -c '\.py$') modules," \
-         "tests: $(cd "$WORK/tests" && echo *.py)" >&2
+         "tests: ${CORE_TESTS[*]}" >&2
     start=$(date +%s)
     rc=0
     (cd "$WORK" && REDRES_JIT=0 PYTHONWARNINGS=ignore PYTHONPATH="$WORK/mutants/src:$WORK/lib" \

@@ -173,10 +173,13 @@ class Harness:
 # --------------------------------------------------------------------------------------
 def node_params_file(path: Path, scenario: Path, overrides: Sequence[str] = (), *,
                      use_sim_time: bool = True) -> dict[str, Any]:
-    """Write the resolved scenario + overrides as a params file; return the flat dict."""
+    """Write the resolved scenario + overrides as a params file; return the flat dict.
+
+    The nodes configure and activate themselves (``autostart`` true) unless the overrides
+    say otherwise: most tests drive a running graph, not the lifecycle."""
     from redres_core.params import load_scenario, to_params_yaml
 
-    params = load_scenario(scenario, overrides)
+    params = load_scenario(scenario, ["autostart:=true", *overrides])
     path.write_text(to_params_yaml(params, use_sim_time=use_sim_time), encoding="utf-8")
     return params
 

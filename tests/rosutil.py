@@ -199,3 +199,30 @@ def processes_mentioning(text: str) -> list[int]:
         if text in cmdline and int(entry.name) != os.getpid():
             pids.append(int(entry.name))
     return pids
+
+
+def strip_dds(text: str) -> str:
+    """Fast DDS's own log lines (SHM-port complaints, colour codes) dropped."""
+    return "".join(line for line in text.splitlines(keepends=True)
+                   if "RTPS_" not in line and "\x1b[" not in line)
+
+
+def redres_many(env: Mapping[str, str], calls: Sequence[Sequence[str]], timeout: float
+                ) -> list[subprocess.CompletedProcess[str]]:
+    """Run ``redres ARGS`` for each of ``calls`` at once (each one mostly waits for
+    discovery); their results, Fast DDS's log lines stripped."""
+    procs = [subprocess.Popen([str(BIN / "redres"), *args], env=dict(env), text=True,
+                              stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+             for args in calls]
+    out = []
+    try:
+        for args, p in zip(calls, procs, strict=True):
+            so, se = p.communicate(timeout=timeout)
+            out.append(subprocess.CompletedProcess(list(args), p.returncode, strip_dds(so),
+                                                   strip_dds(se)))
+    finally:
+        for p in procs:
+            if p.poll() is None:
+                p.kill()
+                p.wait()
+    return out

@@ -10,7 +10,10 @@ Every tool that reads a bag (``redres launch`` after its run, ``redres analyze``
 - ``max_task_error``: the largest ``task_error`` of the recorded
   ``/redres/controller_state`` (NaN if any is not finite), else the plant's value;
 - ``foreign_messages``: the recorder's count in ``custom_data``
-  (``redres.foreign_messages``; absent: 0).
+  (``redres.foreign_messages``; absent: 0);
+- ``missing_messages``: step messages the run published but the bag lacks
+  (:func:`missing_messages`), so a record that matched a publisher late is ``incomplete``,
+  never ``ok``.
 
 A bag without any facts (an old bag, a plant killed at once) is ``complete=False``: its
 verdict is ``incomplete``, never ``diverged`` — a short bag is not inferred to have
@@ -27,13 +30,20 @@ from redres_bag import BagData, BagFormatError
 from redres_core import topics as T
 from redres_core.errors import RedresError
 from redres_core.params import NODE_SIM, ParamValue, parse_params_text, resolve
-from redres_core.verdict import FACTS_KEY, RunFacts, Verdict, judge, tolerances
+from redres_core.verdict import (
+    FACTS_KEY,
+    RunFacts,
+    Verdict,
+    expected_step_counts,
+    judge,
+    tolerances,
+)
 
 #: custom_data key of the recorder's count of messages from outside the launch.
 META_FOREIGN: str = T.META_FOREIGN
 
-__all__ = ["META_FOREIGN", "bag_params", "facts_of_bag", "planned_steps", "plant_facts",
-           "verdict_of_bag"]
+__all__ = ["META_FOREIGN", "bag_params", "facts_of_bag", "missing_messages", "planned_steps",
+           "plant_facts", "verdict_of_bag"]
 
 
 def bag_params(data: BagData) -> dict[str, ParamValue] | None:
@@ -110,6 +120,13 @@ def _steps_done(data: BagData) -> int:
     return max(n - 1, 0)
 
 
+def missing_messages(data: BagData, facts: RunFacts) -> dict[str, int]:
+    """Per step topic, messages the run published that ``data`` lacks (only topics short):
+    :func:`redres_core.verdict.expected_step_counts` of ``facts`` against the bag's counts."""
+    return {topic: want - n for topic, want in expected_step_counts(facts).items()
+            if (n := int(data.counts.get(topic, 0))) < want}
+
+
 def facts_of_bag(data: BagData) -> RunFacts:
     """The run's facts as the bag records them (see the module docstring).
 
@@ -131,6 +148,7 @@ def facts_of_bag(data: BagData) -> RunFacts:
     mte = _max_task_error(data)
     if mte is not None:
         changes["max_task_error"] = mte
+    changes["missing_messages"] = sum(missing_messages(data, facts).values())
     return facts.with_(**changes)
 
 

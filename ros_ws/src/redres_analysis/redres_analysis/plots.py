@@ -18,7 +18,7 @@ import numpy as np
 from matplotlib.axes import Axes
 from matplotlib.figure import Figure
 
-from redres_analysis.analysis import RunSeries
+from redres_analysis.series import RunSeries
 
 __all__ = [
     "DPI",
@@ -348,7 +348,8 @@ def fig_path(s: RunSeries, poses: int = 5) -> Figure:
                 labels.append((pts[-1], [f"{s.t[i]:.2f} s"]))
         for tip_xy, texts in labels:
             right = tip_xy[0] > center
-            ax.annotate(", ".join(texts), tip_xy, textcoords="offset points",
+            ax.annotate(", ".join(texts), (float(tip_xy[0]), float(tip_xy[1])),
+                        textcoords="offset points",
                         xytext=(-9, -4) if right else (9, -4), ha="right" if right else "left",
                         va="top", fontsize=7.5, color="0.3", zorder=5)
         ax.plot([0.0], [0.0], marker="s", color="k", ms=7, zorder=3, label="base")

@@ -15,7 +15,7 @@ import numpy as np
 from redres_bag.cdr import typestore
 from redres_core import topics as T
 
-ParameterValueT = bool | int | float | str
+ParameterValueT = bool | int | float | str | list[float] | list[str]
 
 
 
@@ -123,6 +123,13 @@ def _parameter_value(name: str, value: ParameterValueT) -> Any:
         fields.update(type=kinds.PARAMETER_DOUBLE, double_value=float(value))
     elif isinstance(value, str):
         fields.update(type=kinds.PARAMETER_STRING, string_value=value)
+    elif isinstance(value, (list, tuple, np.ndarray)) and all(
+            isinstance(x, (int, float, np.integer, np.floating))
+            and not isinstance(x, (bool, np.bool_)) for x in value):
+        fields.update(type=kinds.PARAMETER_DOUBLE_ARRAY,        # a gain array
+                      double_array_value=np.asarray(value, dtype=np.float64))
+    elif isinstance(value, (list, tuple)) and all(isinstance(x, str) for x in value):
+        fields.update(type=kinds.PARAMETER_STRING_ARRAY, string_array_value=list(value))
     else:
         raise ValueError(f"parameter {name}: unsupported value type {type(value).__name__}")
     return ts.types["rcl_interfaces/msg/ParameterValue"](**fields)
@@ -134,7 +141,9 @@ def parameter_event(stamp_ns: int, node: str, changed: Mapping[str, ParameterVal
     Args:
         stamp_ns: event stamp [ns].
         node: fully qualified node name, e.g. ``/redres_controller``.
-        changed: name -> bool | int | float | str (type set accordingly; bool before int).
+        changed: name -> bool | int | float | str | list of numbers (type set accordingly;
+            bool before int; a list of numbers is a double array, e.g. a gain ``kp``, a
+            list of strings a string array).
     """
     ts = typestore()
     param = ts.types["rcl_interfaces/msg/Parameter"]

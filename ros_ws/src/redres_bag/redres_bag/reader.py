@@ -26,6 +26,11 @@ from redres_bag.metadata import find_mcap, load_metadata, one_line
 from redres_bag.paths import resolve_bag_dir
 from redres_core import topics as T
 
+#: a value of a recorded ``/parameter_events`` change: a scalar, an array as a list, or
+#: None for a parameter whose type is not set
+RecordedParameterValue = (ParameterValueT | list[bool] | list[int] | list[float] | list[str]
+                          | None)
+
 
 @dataclass
 class JointStateSeries:
@@ -123,7 +128,8 @@ class BagData:
         joint_states, torque, controller_state, reference: the step topics as arrays
             (empty arrays if the topic is missing).
         parameter_events: ``(t_ns, node, {name: value})`` per event, ``t_ns`` the event
-            stamp [ns], values of ``changed_parameters`` (new/deleted ones are not listed).
+            stamp [ns], values of ``changed_parameters`` (new/deleted ones are not listed;
+            see :data:`RecordedParameterValue`).
         diagnostics: every status of every ``/diagnostics`` message.
         warnings: oddities met while decoding (e.g. array length mismatches -> NaN rows).
     """
@@ -138,7 +144,7 @@ class BagData:
     torque: JointStateSeries
     reference: ReferenceSeries
     controller_state: ControllerStateSeries
-    parameter_events: list[tuple[int, str, dict[str, ParameterValueT]]]
+    parameter_events: list[tuple[int, str, dict[str, RecordedParameterValue]]]
     diagnostics: list[DiagnosticRecord]
     warnings: list[str] = field(default_factory=list)
 
@@ -244,7 +250,7 @@ def _decode_reference(bag: Path, datas: list[bytes], store: Any,
                            se[:, 0].copy(), se[:, 1].copy())
 
 
-def _parameter_value_py(v: Any) -> ParameterValueT | list[Any] | None:
+def _parameter_value_py(v: Any) -> RecordedParameterValue:
     kind = int(v.type)
     if kind == 1:
         return bool(v.bool_value)
@@ -362,7 +368,7 @@ def read_bag(path: Path | str) -> BagData:
         torque=_decode_joint_states(bag, T.TORQUE, datas[T.TORQUE], store, warnings),
         reference=_decode_reference(bag, datas[T.REFERENCE], store, warnings),
         controller_state=ControllerStateSeries(cs.t_ns, cs.t, cs.names, cs.position),
-        parameter_events=events,  # type: ignore[arg-type]
+        parameter_events=events,
         diagnostics=diags,
         warnings=warnings,
     )

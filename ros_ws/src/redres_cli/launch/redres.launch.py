@@ -3,7 +3,11 @@
     ros2 launch redres_cli redres.launch.py scenario:=/path/to/circular.yaml bag:=bags/run1
 
 Starts the three nodes with the scenario's params file, the recorder (records the launch's
-own nodes), and shuts the launch down when the plant finishes. ``redres launch`` does the
+own nodes), and shuts the launch down when the plant finishes. The nodes are lifecycle
+nodes; here they configure and activate themselves (``autostart: true``, as nav2's
+lifecycle manager would drive them), and the plant starts its run once the controller is
+connected (the recorder's transient-local readers get the first messages from the writers'
+history whenever they match). ``redres launch`` does the
 same without the launch wheel (and checks the recorded counts and the run's verdict).
 """
 
@@ -23,7 +27,7 @@ def generate_launch_description() -> LaunchDescription:
     scenario = LaunchConfiguration("scenario")
     bag = LaunchConfiguration("bag")
     nodes = [Node(package=pkg, executable=pkg, name=pkg, output="screen",
-                  parameters=[scenario])
+                  parameters=[scenario, {"autostart": True}])
              for pkg in ("redres_traj", "redres_controller", "redres_sim")]
     recorder = ExecuteProcess(cmd=["redres_recorder", "--out", bag], output="screen")
     plant = nodes[-1]

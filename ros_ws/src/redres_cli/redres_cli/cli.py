@@ -165,7 +165,8 @@ def _add_sim(sub: Any) -> None:
 # --- the command table ----------------------------------------------------------------
 #: the modules of the other commands, in help order; each has ``add(subparsers)``.
 COMMANDS: tuple[str, ...] = (
-    "redres_cli.cmd_launch", "redres_cli.cmd_paramcli", "redres_cli.cmd_record",
+    "redres_cli.cmd_launch", "redres_cli.cmd_paramcli", "redres_cli.cmd_lifecycle",
+    "redres_cli.cmd_record",
     "redres_cli.cmd_analyze", "redres_cli.cmd_animate", "redres_cli.cmd_play",
     "redres_cli.cmd_study", "redres_cli.cmd_repair",
 )

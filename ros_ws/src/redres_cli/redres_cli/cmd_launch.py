@@ -3,12 +3,14 @@
 See :mod:`redres_cli.launcher` for the sequence. The output is that of ``redres sim``
 (same metrics and verdict, computed from the recorded bag) plus the bag and the
 ROS_DOMAIN_ID; ``--json`` prints exactly one JSON object (``redres sim --json``'s keys
-plus ``bag``, ``domain_id``, ``steps_per_s``), also for an interrupted run whose bag was
-kept. On a terminal (stderr a TTY, no ``--json``) a progress line shows simulated time,
-steps/s and the ETA. Exit codes (:class:`redres_core.errors.ExitCode`): the run's verdict
-(0 ok, 3 diverged, 4 its result does not hold: behind real time, off the path, foreign
-data; 130 interrupted), 1 the launch failed (a node died, a timeout, the bag does not hold
-what the nodes published), 2 bad input.
+plus ``bag``, ``domain_id``, ``steps_per_s``, ``graph``), also for an interrupted run whose
+bag was kept. ``--composed`` runs the three nodes and the recorder in one process,
+``--separate`` as four (the default: :data:`redres_cli.launch_parts.graphs.DEFAULT_GRAPH`).
+On a terminal (stderr a TTY, no ``--json``) a progress line shows simulated time, steps/s
+and the ETA. Exit codes (:class:`redres_core.errors.ExitCode`): the run's verdict (0 ok,
+3 diverged, 4 its result does not hold: behind real time, off the path, foreign data; 130
+interrupted), 1 the launch failed (a node died, a timeout, the bag does not hold what the
+nodes published), 2 bad input.
 """
 
 from __future__ import annotations
@@ -23,13 +25,14 @@ from redres_cli.cli import dump_json, format_summary
 
 def cmd_launch(args: argparse.Namespace) -> int:
     """Run ``redres launch``."""
-    from redres_cli.launcher import LaunchOptions, launch
+    from redres_cli.launcher import DEFAULT_GRAPH, LaunchOptions, launch
     from redres_cli.stdio import real_stdout
 
     opts = LaunchOptions(scenario=Path(args.scenario), overrides=list(args.param),
                          out=Path(args.out) if args.out else None, timeout=args.timeout,
                          keep_logs=args.keep_logs,
-                         progress=not args.json and _is_tty(sys.stderr))
+                         progress=not args.json and _is_tty(sys.stderr),
+                         graph=getattr(args, "graph", None) or DEFAULT_GRAPH)
     with real_stdout() as out:
         return _report(args, launch(opts), out)
 
@@ -55,8 +58,8 @@ def _report(args: argparse.Namespace, result: Any, out: Any) -> int:
         print(f"redres launch: {result.scenario} (k = {p['k']}, gravity {p['gravity']}, "
               f"damping {p['damping']}, pinv {p['pinv']})", file=out)
         print(format_summary(summary), file=out)
-        print(f"  steps/s  {summary['steps_per_s']:.0f} ({summary['mode']} through ROS)",
-              file=out)
+        print(f"  steps/s  {summary['steps_per_s']:.0f} ({summary['mode']} through ROS, "
+              f"{summary.get('graph', 'separate')})", file=out)
         print(f"  bag  {result.bag}", file=out)
         print(f"  ROS_DOMAIN_ID  {result.domain_id}", file=out)
     if summary.get("outcome") != "ok":
@@ -67,6 +70,8 @@ def _report(args: argparse.Namespace, result: Any, out: Any) -> int:
 
 def add(sub: Any) -> None:
     """Add ``redres launch``."""
+    from redres_cli.launch_parts.graphs import GRAPH_COMPOSED, GRAPH_SEPARATE
+
     p = sub.add_parser("launch", help="run a scenario on the ROS graph and record it",
                        description="Start the recorder and the trajectory, controller and "
                        "plant nodes on an isolated ROS_DOMAIN_ID, run the scenario, check "
@@ -84,4 +89,17 @@ def add(sub: Any) -> None:
                    "settle))")
     p.add_argument("--keep-logs", action="store_true",
                    help="keep the run folder (params file, node logs, statistics)")
-    p.set_defaults(func=cmd_launch)
+    graph = p.add_mutually_exclusive_group()
+    graph.add_argument("--composed", dest="graph", action="store_const", const=GRAPH_COMPOSED,
+                       help="the three nodes and the recorder in one process (one "
+                       "EventsExecutor)" + _default_mark(GRAPH_COMPOSED))
+    graph.add_argument("--separate", dest="graph", action="store_const", const=GRAPH_SEPARATE,
+                       help="each node and the recorder in its own process"
+                       + _default_mark(GRAPH_SEPARATE))
+    p.set_defaults(func=cmd_launch, graph=None)
+
+
+def _default_mark(graph: str) -> str:
+    from redres_cli.launch_parts.graphs import DEFAULT_GRAPH
+
+    return " (the default)" if graph == DEFAULT_GRAPH else ""

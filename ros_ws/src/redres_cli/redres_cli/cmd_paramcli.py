@@ -13,9 +13,11 @@ found, or a service that did not answer, named in the one error line.
 
 Deadlines: every wait ends. ``--timeout S`` (default 5 s) bounds the wait for the node's
 services to appear and for each answer (``--service-timeout`` for the answers alone); this
-process's own ROS start and stop are bounded by :data:`LOCAL_DEADLINE_S`; a watchdog
-thread ends the process with the line naming what did not end if a call inside ROS 2 does
-not return (:class:`_Watchdog`).
+process's own ROS start and stop are bounded by
+:data:`redres_cli.nodeclient.LOCAL_DEADLINE_S`; a watchdog thread ends the process with the
+line naming what did not end if a call inside ROS 2 does not return (:class:`_Watchdog`).
+That machinery (the wait for one node's services and for each answer, under deadlines) is
+:mod:`redres_cli.nodeclient`, shared with ``redres lifecycle``.
 
 Discovery: only the services the verb needs are waited for (``set``: describe_parameters
 and set_parameters), not the whole graph; the client node has no services of its own and
@@ -44,36 +46,27 @@ and reported done if the node holds the value sent.
 from __future__ import annotations
 
 import argparse
-import contextlib
-import faulthandler
 import math
-import os
 import sys
-import tempfile
-import threading
-import time
-from collections.abc import Callable, Iterator, Sequence
 from typing import Any, TextIO
 
 import yaml
 
-from redres_cli.errors import RedresToolsError
+from redres_cli.nodeclient import (
+    NodeCallError,
+    NodeInputError,
+    NodeSession,
+    Watchdog,
+    add_common,
+    done,
+    guarded,
+    session,
+)
 from redres_core.errors import ExitCode
 from redres_core.params import yaml_load
 
-#: Deadline [s] of this process's own ROS 2 start (its DDS participant) and stop: local
-#: work, normally well under a second; a bound against a hang, not a performance target.
-LOCAL_DEADLINE_S = 15.0
-#: How long [s] the watchdog lets a step overrun its deadline before it ends the process
-#: (the steps end themselves at their deadline; the watchdog is the last resort).
-WATCHDOG_GRACE_S = 2.0
-#: After that, faulthandler's C thread (which needs no GIL) ends a process whose Python
-#: threads cannot run (a call holding the GIL that does not return) [s].
-FAULT_GRACE_S = 5.0
-#: Polling period of the wait for the node's services [s] (a cheap local graph lookup).
-POLL_S = 0.01
-#: The client node's parameter events go here, not to the graph's /parameter_events.
-PRIVATE_EVENTS_TOPIC = "/_redres_param/parameter_events"
+#: this command's name in its error lines
+COMMAND = "redres param"
 
 _TYPE_NAMES = {0: "not set", 1: "boolean", 2: "integer", 3: "double", 4: "string",
                5: "byte array", 6: "boolean array", 7: "integer array", 8: "double array",
@@ -83,56 +76,10 @@ _GET_LABELS = {1: "Boolean value is:", 2: "Integer value is:", 3: "Double value 
                7: "Integer values are:", 8: "Double values are:", 9: "String values are:"}
 
 
-class ParamCliError(RedresToolsError):
-    """The node did not answer (not found, or a service without an answer); exit 1."""
-
-    exit_code = ExitCode.FAILURE
-
-
-class ParamInputError(RedresToolsError):
-    """Bad input: a node name, an undeclared parameter, a value the node refuses; exit 2."""
-
-    exit_code = ExitCode.USAGE
-
-
-def absolute_node_name(name: str) -> str:
-    """``redres_controller`` -> ``/redres_controller`` (as ros2 does).
-
-    Raises:
-        ParamInputError: not a valid ROS 2 node name (namespace and base name checked).
-    """
-    from rclpy.exceptions import InvalidNamespaceException, InvalidNodeNameException
-    from rclpy.validate_namespace import validate_namespace
-    from rclpy.validate_node_name import validate_node_name
-
-    full = name.strip()
-    full = full if full.startswith("/") else f"/{full}"
-    namespace, _, base = full.rpartition("/")
-    try:
-        validate_node_name(base)
-        validate_namespace(namespace or "/")
-    except (InvalidNodeNameException, InvalidNamespaceException) as err:
-        text = str(err).strip()
-        reason = text.splitlines()[0].split(": ", 1)[-1] if text else type(err).__name__
-        raise ParamInputError(f"invalid node name '{name}': {reason.rstrip(':')}") from err
-    return full
-
-
-def _domain_text() -> str:
-    return f"ROS_DOMAIN_ID={os.environ.get('ROS_DOMAIN_ID', '0 (unset)')}"
-
-
-def _seconds(text: str) -> float:
-    """argparse type of a deadline: a finite number of seconds > 0."""
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"'{text}' is not a number of seconds") from None
-    if not (math.isfinite(value) and value > 0):
-        raise argparse.ArgumentTypeError(f"must be finite and > 0 s (every wait ends), "
-                                         f"got '{text}'")
-    return value
-
+#: The node did not answer (not found, or a service without an answer); exit 1.
+ParamCliError = NodeCallError
+#: Bad input: a node name, an undeclared parameter, a value the node refuses; exit 2.
+ParamInputError = NodeInputError
 
 # --------------------------------------------------------------------------------------
 # value parsing and conversion (no ROS needed except the message types)
@@ -230,96 +177,16 @@ def _same_value(a: Any, b: Any) -> bool:
 
 
 # --------------------------------------------------------------------------------------
-# deadlines
+# ROS side (the sessions of :mod:`redres_cli.nodeclient`)
 # --------------------------------------------------------------------------------------
-class _Watchdog:
-    """Ends the process when the current step outlives its deadline by
-    :data:`WATCHDOG_GRACE_S`: one line ``redres param: error: <step> did not end within
-    S s`` on stderr, exit 1 (or the verb's own code once its result is printed, for a
-    stop that hangs). The steps end themselves at their deadlines; this catches a call
-    inside ROS 2 that does not return. If even this thread cannot run (a call that holds
-    the GIL), faulthandler's C thread ends the process (exit 1, with the Python stacks on
-    stderr) :data:`FAULT_GRACE_S` later.
-    """
+class _Watchdog(Watchdog):
+    """The :class:`redres_cli.nodeclient.Watchdog` of ``redres param`` (its line names
+    the command)."""
 
     def __init__(self) -> None:
-        self._cond = threading.Condition()
-        self._what = ""
-        self._seconds = 0.0
-        self._until = math.inf
-        self._stopped = False
-        #: the verb's exit code once its result is printed (None before)
-        self.code: int | None = None
-        self._fault_file: TextIO | None = sys.__stderr__
-        self._thread = threading.Thread(target=self._run, name="redres-param-deadline",
-                                        daemon=True)
-        self._thread.start()
-
-    def step(self, what: str, seconds: float) -> None:
-        """Start step ``what`` (e.g. "the answer of /n/get_parameters"), due in ``seconds``."""
-        with self._cond:
-            self._what, self._seconds = what, seconds
-            self._until = time.monotonic() + seconds + WATCHDOG_GRACE_S
-            self._cond.notify_all()
-        if self._fault_file is not None:
-            try:
-                faulthandler.dump_traceback_later(seconds + WATCHDOG_GRACE_S + FAULT_GRACE_S,
-                                                  exit=True, file=self._fault_file)
-            except (ValueError, OSError, AttributeError, RuntimeError):
-                self._fault_file = None  # no usable fd 2 (e.g. captured): thread only
-
-    def stop(self) -> None:
-        """No more steps: disarm."""
-        with self._cond:
-            self._stopped = True
-            self._cond.notify_all()
-        if self._fault_file is not None:
-            faulthandler.cancel_dump_traceback_later()
-        self._thread.join(timeout=1.0)
-
-    def _run(self) -> None:
-        with self._cond:
-            while not self._stopped:
-                left = self._until - time.monotonic()
-                if left > 0:
-                    self._cond.wait(left if math.isfinite(left) else None)
-                    continue
-                code = ExitCode.FAILURE if self.code is None else self.code
-                line = (f"redres param: error: {self._what} did not end within "
-                        f"{self._seconds:g} s"
-                        + ("" if self.code is None else " (after the result above)"))
-                with contextlib.suppress(OSError):
-                    os.write(2, (line + "\n").encode("utf-8", "replace"))
-                os._exit(int(code))
+        super().__init__(COMMAND)
 
 
-@contextlib.contextmanager
-def launcher_dds_profile() -> Iterator[str | None]:
-    """``redres launch``'s Fast DDS profile for this process's participant, as the launched
-    nodes have it, unless the RMW is not Fast DDS or the user has a profile of their own;
-    yields the profile file (None when not used). The file lives for the block only (Fast
-    DDS reads it when the participant is created)."""
-    from redres_cli.launcher import _PROFILE_VARS, DDS_PROFILE_XML
-
-    rmw = os.environ.get("RMW_IMPLEMENTATION", "rmw_fastrtps_cpp")
-    if not rmw.startswith("rmw_fastrtps") or any(os.environ.get(v) for v in _PROFILE_VARS):
-        yield None
-        return
-    fd, path = tempfile.mkstemp(prefix="redres-param-fastdds-", suffix=".xml")
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8") as fh:
-            fh.write(DDS_PROFILE_XML)
-        os.environ["FASTRTPS_DEFAULT_PROFILES_FILE"] = path
-        yield path
-    finally:
-        os.environ.pop("FASTRTPS_DEFAULT_PROFILES_FILE", None)
-        with contextlib.suppress(OSError):
-            os.unlink(path)
-
-
-# --------------------------------------------------------------------------------------
-# ROS side
-# --------------------------------------------------------------------------------------
 def _service_types() -> dict[str, Any]:
     from rcl_interfaces.srv import DescribeParameters, GetParameters, ListParameters, SetParameters
 
@@ -327,123 +194,8 @@ def _service_types() -> dict[str, Any]:
             "describe_parameters": DescribeParameters, "list_parameters": ListParameters}
 
 
-class _Session:
-    """An rclpy context and node in this process, with clients of the ``services`` of one
-    remote node, every step under a deadline (:class:`_Watchdog`)."""
-
-    def __init__(self, target: str, services: Sequence[str], *, timeout: float,
-                 answer_timeout: float, watchdog: _Watchdog) -> None:
-        self.target = target
-        self.timeout = timeout
-        self.answer_timeout = answer_timeout
-        self.watchdog = watchdog
-        self.context: Any = None
-        self.node: Any = None
-        self.executor: Any = None
-        self.clients: dict[str, Any] = {}
-        try:
-            self._start()
-            self.wait_for(services)
-        except BaseException:
-            self.close()
-            raise
-
-    def _start(self) -> None:
-        import rclpy
-        from rclpy.executors import SingleThreadedExecutor
-        from rclpy.node import Node
-        from rclpy.parameter import Parameter
-        from rclpy.signals import SignalHandlerOptions
-
-        self.watchdog.step("starting ROS 2 in this process (its DDS participant)",
-                           LOCAL_DEADLINE_S)
-        with launcher_dds_profile():
-            self.context = rclpy.Context()
-            rclpy.init(args=[], context=self.context,
-                       signal_handler_options=SignalHandlerOptions.NO)
-            self.node = Node(
-                f"redres_param_{os.getpid()}", context=self.context,
-                start_parameter_services=False, enable_rosout=False,
-                cli_args=["--ros-args", "-r", f"/parameter_events:={PRIVATE_EVENTS_TOPIC}"],
-                parameter_overrides=[Parameter("start_type_description_service",
-                                               value=False)])
-            self.executor = SingleThreadedExecutor(context=self.context)
-            self.executor.add_node(self.node)
-
-    def wait_for(self, services: Sequence[str]) -> None:
-        """Create clients of ``services`` of the target node and wait (``timeout``) until
-        each has a server.
-
-        Raises:
-            ParamCliError: naming the node and the services that did not appear.
-        """
-        types = _service_types()
-        for name in services:
-            if name not in self.clients:
-                self.clients[name] = self.node.create_client(types[name],
-                                                             f"{self.target}/{name}")
-        names = ", ".join(f"{self.target}/{s}" for s in services)
-        self.watchdog.step(f"the wait for {names}", self.timeout)
-        deadline = time.monotonic() + self.timeout
-        while True:
-            missing = [s for s in services if not self.clients[s].service_is_ready()]
-            if not missing:
-                return
-            if time.monotonic() >= deadline:
-                raise ParamCliError(self._not_found(missing))
-            time.sleep(POLL_S)
-
-    def _not_found(self, missing: Sequence[str]) -> str:
-        nodes = sorted((ns.rstrip("/") + "/" + n) for n, ns in
-                       self.node.get_node_names_and_namespaces()
-                       if not n.startswith("redres_param_"))
-        services = ", ".join(f"{self.target}/{s}" for s in missing)
-        if self.target in nodes:
-            return (f"node {self.target} is in {_domain_text()} but {services} did not "
-                    f"appear within {self.timeout:g} s")
-        seen = f"nodes seen: {', '.join(nodes)}" if nodes else "no nodes seen"
-        return (f"node {self.target} not found in {_domain_text()} (waited "
-                f"{self.timeout:g} s for {services}; {seen})")
-
-    def call(self, service: str, request: Any, *, resend: bool = True) -> Any:
-        """Send ``request`` to ``<target>/<service>``; its answer within ``answer_timeout``.
-
-        ``resend`` (read-only services): if no answer came within half the deadline, the
-        request is sent once more and the first answer of either is taken (an answer lost
-        by rmw_fastrtps, see the module docstring, does not cost the whole deadline).
-
-        Raises:
-            ParamCliError: no answer in time (naming the service), or the call failed.
-        """
-        client = self.clients[service]
-        self.watchdog.step(f"the answer of {self.target}/{service}", self.answer_timeout)
-        start = time.monotonic()
-        deadline = start + self.answer_timeout
-        resend_at = start + self.answer_timeout / 2 if resend else math.inf
-        futures = [client.call_async(request)]
-        answered: Any = None
-        try:
-            while answered is None:
-                answered = next((f for f in futures if f.done()), None)
-                if answered is not None:
-                    break
-                now = time.monotonic()
-                if now >= deadline:
-                    raise ParamCliError(
-                        f"no answer from {self.target}/{service} within "
-                        f"{self.answer_timeout:g} s (the node is in the graph: busy or "
-                        f"blocked?)")
-                if now >= resend_at and len(futures) == 1:
-                    futures.append(client.call_async(request))
-                until = deadline if len(futures) > 1 else min(deadline, resend_at)
-                self.executor.spin_once(timeout_sec=min(0.1, max(1e-3, until - now)))
-        finally:
-            for f in futures:
-                if not f.done():
-                    client.remove_pending_request(f)
-        if answered.exception() is not None:
-            raise ParamCliError(f"{self.target}/{service} failed: {answered.exception()}")
-        return answered.result()
+class _Session(NodeSession):
+    """A :class:`NodeSession` with the parameter services' requests."""
 
     def describe(self, names: list[str]) -> list[Any]:
         from rcl_interfaces.srv import DescribeParameters
@@ -456,57 +208,9 @@ class _Session:
 
         return list(self.call("get_parameters", GetParameters.Request(names=names)).values)
 
-    def close(self) -> None:
-        import rclpy
 
-        self.watchdog.step("stopping ROS 2 in this process", LOCAL_DEADLINE_S)
-        try:
-            if self.executor is not None:
-                self.executor.shutdown()
-            if self.node is not None:
-                self.node.destroy_node()
-        finally:
-            if self.context is not None:
-                rclpy.try_shutdown(context=self.context)
-
-    def __enter__(self) -> _Session:
-        return self
-
-    def __exit__(self, *exc: object) -> None:
-        self.close()
-
-
-def _session(args: argparse.Namespace, services: Sequence[str]) -> _Session:
-    return _Session(args.target, services, timeout=args.timeout,
-                    answer_timeout=args.service_timeout or args.timeout,
-                    watchdog=args.watchdog)
-
-
-def _guarded(func: Callable[[argparse.Namespace, TextIO], int]
-             ) -> Callable[[argparse.Namespace], int]:
-    """Run a verb with fd 1 guarded (see :mod:`redres_cli.stdio`), under a
-    :class:`_Watchdog`; ``out`` for results."""
-    import functools
-
-    from redres_cli.stdio import real_stdout
-
-    @functools.wraps(func)
-    def run(args: argparse.Namespace) -> int:
-        args.target = absolute_node_name(args.node_name)   # bad input before any ROS
-        args.watchdog = _Watchdog()
-        try:
-            with real_stdout() as out:
-                return int(func(args, out))
-        finally:
-            args.watchdog.stop()
-
-    return run
-
-
-def _done(args: argparse.Namespace, code: int) -> int:
-    """The verb's result is printed: a stop that hangs keeps ``code``."""
-    args.watchdog.code = int(code)
-    return int(code)
+def _session(args: argparse.Namespace, services: list[str]) -> _Session:
+    return session(args, _Session, "param", _service_types(), services)
 
 
 def cmd_get(args: argparse.Namespace, out: TextIO = sys.stdout) -> int:
@@ -523,7 +227,7 @@ def cmd_get(args: argparse.Namespace, out: TextIO = sys.stdout) -> int:
         else:
             text = str(value_to_python(pvalue))
             print(text if args.hide_type else f"{label} {text}", file=out)
-        return _done(args, ExitCode.OK)
+        return done(args, ExitCode.OK)
 
 
 def cmd_set(args: argparse.Namespace, out: TextIO = sys.stdout) -> int:
@@ -537,7 +241,7 @@ def cmd_set(args: argparse.Namespace, out: TextIO = sys.stdout) -> int:
         if not descriptors:  # rclpy's own reason would be "undeclared parameter(s): []"
             print(f"Setting parameter failed: parameter '{name}' is not declared by "
                   f"{s.target}", file=sys.stderr)
-            return _done(args, ExitCode.USAGE)
+            return done(args, ExitCode.USAGE)
         value = to_parameter_value(args.value, int(descriptors[0].type) or None)
         request = SetParameters.Request(parameters=[Parameter(name=name, value=value)])
         try:
@@ -549,7 +253,7 @@ def cmd_set(args: argparse.Namespace, out: TextIO = sys.stdout) -> int:
             print(f"redres param: warning: the answer of {s.target}/set_parameters was "
                   f"lost; {s.target}/get_parameters shows {name} = "
                   f"{value_to_python(value)}", file=sys.stderr)
-            return _done(args, ExitCode.OK)
+            return done(args, ExitCode.OK)
         if len(response.results) != 1:
             raise ParamCliError(f"{s.target}/set_parameters answered "
                                 f"{len(response.results)} results for 1 parameter")
@@ -557,10 +261,10 @@ def cmd_set(args: argparse.Namespace, out: TextIO = sys.stdout) -> int:
         if result.successful:
             print("Set parameter successful"
                   + (f": {result.reason}" if result.reason else ""), file=out)
-            return _done(args, ExitCode.OK)
+            return done(args, ExitCode.OK)
         print("Setting parameter failed" + (f": {result.reason}" if result.reason else ""),
               file=sys.stderr)
-        return _done(args, ExitCode.USAGE)
+        return done(args, ExitCode.USAGE)
 
 
 def _holds(s: _Session, name: str, value: Any, lost: ParamCliError) -> bool:
@@ -602,7 +306,7 @@ def cmd_describe(args: argparse.Namespace, out: TextIO = sys.stdout) -> int:
                     print("    Step:", ranges[0].step, file=out)
             if d.additional_constraints:
                 print("    Additional constraints:", d.additional_constraints, file=out)
-        return _done(args, ExitCode.OK)
+        return done(args, ExitCode.OK)
 
 
 def cmd_list(args: argparse.Namespace, out: TextIO = sys.stdout) -> int:
@@ -621,17 +325,7 @@ def cmd_list(args: argparse.Namespace, out: TextIO = sys.stdout) -> int:
         for name in names:
             print(f"  {name} (type: {types.get(name, '?')})" if args.param_type
                   else f"  {name}", file=out)
-        return _done(args, ExitCode.OK)
-
-
-def _common(p: argparse.ArgumentParser) -> None:
-    p.add_argument("node_name", metavar="NODE", help="node name, e.g. /redres_controller")
-    p.add_argument("--timeout", type=_seconds, default=5.0, metavar="S",
-                   help="deadline of each wait: for the node's services to appear and for "
-                   "each answer (default %(default)s s); on expiry exit 1 naming the node "
-                   "and what did not answer")
-    p.add_argument("--service-timeout", type=_seconds, default=None, metavar="S",
-                   help="deadline of each answer alone (default: --timeout)")
+        return done(args, ExitCode.OK)
 
 
 def add(sub: Any) -> None:
@@ -644,27 +338,27 @@ def add(sub: Any) -> None:
     verbs = p.add_subparsers(dest="verb", required=True, metavar="VERB")
 
     g = verbs.add_parser("get", help="print a parameter's value")
-    _common(g)
+    add_common(g)
     g.add_argument("parameter_name", metavar="NAME")
     g.add_argument("--hide-type", action="store_true", help="print the value only")
-    g.set_defaults(func=_guarded(cmd_get))
+    g.set_defaults(func=guarded(COMMAND)(cmd_get))
 
     s = verbs.add_parser("set", help="set a parameter (VALUE read as YAML)",
                          description="Set a parameter. VALUE is read as YAML and converted "
                          "to the declared type when unambiguous (1 -> 1.0 for a double).")
-    _common(s)
+    add_common(s)
     s.add_argument("parameter_name", metavar="NAME")
     s.add_argument("value", metavar="VALUE")
-    s.set_defaults(func=_guarded(cmd_set))
+    s.set_defaults(func=guarded(COMMAND)(cmd_set))
 
     d = verbs.add_parser("describe", help="print a parameter's type, description, range")
-    _common(d)
+    add_common(d)
     d.add_argument("parameter_names", metavar="NAME", nargs="+")
-    d.set_defaults(func=_guarded(cmd_describe))
+    d.set_defaults(func=guarded(COMMAND)(cmd_describe))
 
     lst = verbs.add_parser("list", help="list a node's parameters")
-    _common(lst)
+    add_common(lst)
     lst.add_argument("--param-type", action="store_true", help="also print each type")
     lst.add_argument("--param-prefixes", nargs="+", default=[], metavar="PREFIX",
                      help="only parameters with these prefixes")
-    lst.set_defaults(func=_guarded(cmd_list))
+    lst.set_defaults(func=guarded(COMMAND)(cmd_list))

@@ -2,12 +2,16 @@
 hand (the three nodes with ``--ros-args --params-file``) into a bag that ``redres analyze``
 reads like a launch's (:mod:`redres_recorder.byhand`).
 
-Start it before the nodes: the plant starts its run as soon as a controller is connected.
-It ends when the plant reports the end of its run (or on SIGINT, or at ``--timeout``) and
-prints the bag's path on stdout. Exit codes (:class:`redres_core.errors.ExitCode`): the
-run's verdict (0 ok, 3 diverged, 4 untrue) once the run ended and the parameters are in
-the bag; 1 the parameters of a node could not be fetched, the recorder failed or the
-timeout came first; 2 bad input (the bag exists); 130 SIGINT.
+Recipe (README): start it, start the three nodes (unconfigured lifecycle nodes),
+configure them (``redres lifecycle set /redres_sim configure`` ...); once it says their
+topics are up, activate the trajectory node, the controller, then the plant, whose
+activation starts the run. It ends when the plant reports the end of its run (or on
+SIGINT, or at ``--timeout``) and prints the bag's path on stdout.
+
+Exit codes (:class:`redres_core.errors.ExitCode`): the run's verdict (0 ok, 1 incomplete,
+3 diverged, 4 untrue) once the run ended and the parameters are in the bag; 1 the
+parameters of a node could not be fetched, the recorder failed or the timeout came first;
+2 bad input (the bag exists); 130 SIGINT.
 """
 
 from __future__ import annotations
@@ -42,7 +46,11 @@ def cmd_record(args: argparse.Namespace) -> int:
                         stop=lambda: signals["n"],
                         ready=lambda: print(f"redres record: recording into {bag}; "
                                             "waiting for the run's end", file=sys.stderr,
-                                            flush=True))
+                                            flush=True),
+                        topics_up=lambda: print("redres record: every step topic has its "
+                                                "publisher (the nodes are configured); "
+                                                "activate them", file=sys.stderr,
+                                                flush=True))
     finally:
         for s, handler in old.items():
             signal.signal(s, handler)

@@ -4,6 +4,12 @@ Subscribes to ``/joint_states`` and ``/redres/reference``, publishes ``/redres/t
 (stamped with the joint state it answers) and ``/redres/controller_state``. The law is
 :class:`redres_core.law.Controller`; this node only converts messages.
 
+A lifecycle node (:class:`redres_ros.lifecycle.ManagedNode`), as ros2_control's
+controllers: configure builds the model and the law from the parameters and creates the
+topics; only an active controller answers states (one that came while inactive is answered
+on activate); deactivate stops the torques cleanly: in lockstep the plant waits for the
+step and ends the run after ``step_timeout``, in realtime its watchdog holds the arm.
+
 In lockstep mode the torque for the state at t_i uses the reference stamped exactly t_i
 (waiting for it if it comes after the state). In realtime mode it answers only the newest
 joint state with the newest reference (zero-order hold): both subscriptions keep only
@@ -35,9 +41,9 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
+from typing import Any
 
 import numpy as np
-from rclpy.node import Node
 from rclpy.parameter import Parameter
 from sensor_msgs.msg import JointState
 from trajectory_msgs.msg import JointTrajectory
@@ -46,7 +52,7 @@ from redres_core import topics
 from redres_core.errors import ConfigError, LawError
 from redres_core.law import Controller, LawConfig, Reference
 from redres_core.model import robot_from_params
-from redres_core.params import NODE_CONTROLLER, check_lengths
+from redres_core.params import NODE_CONTROLLER, ParamValue, check_lengths
 from redres_core.sim import RUNTIME_CONTROLLER_PARAMS, apply_controller_param
 from redres_ros.common import (
     COND_WARN,
@@ -57,15 +63,15 @@ from redres_ros.common import (
     WARN,
     DiagnosticsPublisher,
     Drops,
-    Stats,
+    JointStatePublisher,
     Throttle,
     drop_values,
     guard_time_source,
-    joint_state,
     run_node,
     valid_stamp_ns,
 )
-from redres_ros.params import declare_schema_params, plain_value, validate_update
+from redres_ros.lifecycle import ManagedNode
+from redres_ros.params import plain_value, validate_update
 
 #: references kept while waiting for their joint state
 MAX_PENDING_REFS = 1000
@@ -79,17 +85,24 @@ REFERENCE_DROPS = ("reference_names", "reference_points", "reference_length",
 LAW_DROPS = ("law_failed", "non_finite_torque")
 
 
-class ControllerNode(Node):
-    """The law as a ROS node (see the module docstring)."""
+class ControllerNode(ManagedNode):
+    """The law as a ROS lifecycle node (see the module docstring)."""
 
-    def __init__(self) -> None:
-        super().__init__(NODE_CONTROLLER)
-        self.stats = Stats(NODE_CONTROLLER)
-        p = declare_schema_params(self, NODE_CONTROLLER)
+    def __init__(self, **node_kwargs: Any) -> None:
+        super().__init__(NODE_CONTROLLER, **node_kwargs)
+        self.staged: LawConfig | None = None
+        self.controller: Controller | None = None
+        self.drop = Drops(self, self.stats, STATE_DROPS + REFERENCE_DROPS + LAW_DROPS)
+        self.add_on_set_parameters_callback(
+            lambda ps: validate_update(ps, extra=self._check_runtime, node=self))
+        self.add_post_set_parameters_callback(self._on_params_set)
+
+    def configure(self, p: dict[str, ParamValue]) -> None:
+        """The model, the law with the parameters' current values, the topics."""
         robot = robot_from_params(p)
         check_lengths(p, nq=robot.nq, nv=robot.nv, ntask=robot.ntask, node=self.get_name())
         self.controller = Controller(robot, LawConfig.from_params(p))
-        self.staged: LawConfig | None = None
+        self.staged = None
         self.names = robot.joint_names
         self.nv = robot.nv
         self.ntask = robot.ntask
@@ -102,6 +115,8 @@ class ControllerNode(Node):
         self.refs: dict[int, Reference] = {}
         self.latest_ref: tuple[int, Reference] | None = None
         self.pending: tuple[int, np.ndarray, np.ndarray] | None = None
+        #: a state with its reference that came while inactive: answered on activate
+        self.held: tuple[int, np.ndarray, np.ndarray, Reference] | None = None
         self.last_answered_ns: int | None = None   # stamp of the last state answered
         self.last_state_ns = 0                     # newest valid state stamp (diagnostics)
         # diagnostics: totals, and worst values since the last report
@@ -112,13 +127,8 @@ class ControllerNode(Node):
         self.last_failure = ""
         self._window = self._new_window()
         self.throttle = Throttle(1.0)
-        self.drop = Drops(self, self.stats, STATE_DROPS + REFERENCE_DROPS + LAW_DROPS)
-        self.add_on_set_parameters_callback(
-            lambda ps: validate_update(ps, extra=self._check_runtime, node=self))
-        self.add_post_set_parameters_callback(self._on_params_set)
-        self.torque_pub = self.create_publisher(JointState, topics.TORQUE, RELIABLE_ALL)
-        self.state_pub = self.create_publisher(JointState, topics.CONTROLLER_STATE,
-                                               RELIABLE_ALL)
+        self.torque_pub = JointStatePublisher(self, topics.TORQUE, self.names)
+        self.state_pub = JointStatePublisher(self, topics.CONTROLLER_STATE, self.fields)
         inputs = LATEST_ONLY if self.realtime else RELIABLE_ALL
         self.create_subscription(JointTrajectory, topics.REFERENCE, self._on_reference,
                                  inputs)
@@ -127,21 +137,44 @@ class ControllerNode(Node):
         guard_time_source(self, self.drop)
         self.diagnostics = DiagnosticsPublisher(self, self.stats, self._report,
                                                 lambda: self.last_state_ns)
-        self.get_logger().info(f"controller ready: k = {p['k']}, damping {p['damping']}, "
-                               f"pinv {p['pinv']}, gravity {p['gravity']}")
+        self.get_logger().info(f"controller configured: k = {p['k']}, damping "
+                               f"{p['damping']}, pinv {p['pinv']}, gravity {p['gravity']}")
+
+    def activate(self) -> None:
+        """Answer states from now on, first the one that came while inactive."""
+        if self.held is not None:
+            t_ns, q, v, ref = self.held
+            self.held = None
+            self._control(t_ns, q, v, ref)
+
+    def deactivate(self) -> None:
+        """No torque from now on: in lockstep the plant waits for the step (``step_timeout``),
+        in realtime its watchdog holds the arm; states that come are kept (the newest) and
+        answered on activate."""
 
     # --- parameters ---------------------------------------------------------------------
-    def _check_runtime(self, name: str, value: object) -> str | None:
+    def _law_config(self) -> LawConfig:
+        """The law's configuration from the next step on (staged or in use; before
+        configure: from the parameters' current values)."""
+        if self.staged is not None:
+            return self.staged
+        if self.controller is not None:
+            return self.controller.cfg
+        return LawConfig.from_params(self.current_params())
+
+    def _check_runtime(self, name: str, value: ParamValue) -> str | None:
         if name not in RUNTIME_CONTROLLER_PARAMS:
             return None
         try:
-            apply_controller_param(self.staged or self.controller.cfg, name, value)  # type: ignore[arg-type]
+            apply_controller_param(self._law_config(), name, value)
         except (ConfigError, LawError) as err:
             return str(err)
         return None
 
     def _on_params_set(self, params: Sequence[Parameter]) -> None:
-        cfg = self.staged or self.controller.cfg
+        if self.controller is None:
+            return          # configure reads the parameters' values
+        cfg = self._law_config()
         changed = []
         for param in params:
             if param.name in RUNTIME_CONTROLLER_PARAMS:
@@ -152,9 +185,10 @@ class ControllerNode(Node):
             self.get_logger().info(f"from the next step: {', '.join(changed)}")
 
     # --- diagnostics ----------------------------------------------------------------------
-    def on_shutdown(self) -> None:
+    def on_signal(self) -> None:
         """Stopped by a signal: the final report (totals) on /diagnostics."""
-        self.diagnostics.publish()
+        if self.configured:
+            self.diagnostics.publish()
 
     @staticmethod
     def _new_window() -> dict[str, float]:
@@ -164,7 +198,7 @@ class ControllerNode(Node):
     def _report(self) -> tuple[bytes, str, dict[str, object]]:
         w, self._window = self._window, self._new_window()
         new_drops = {k: v for k, v in self.drop.since_report().items() if k not in LAW_DROPS}
-        cfg = self.staged or self.controller.cfg
+        cfg = self._law_config()
         values: dict[str, object] = {
             "k": float(cfg.k), "pinv": cfg.pinv, "regularization": float(cfg.regularization),
             "damping": bool(cfg.damping), "steps": self.steps,
@@ -199,6 +233,8 @@ class ControllerNode(Node):
                             + ")")
         if problems:
             return level, "; ".join(problems), values
+        if not self.active:
+            return OK, "inactive", values
         if not self.steps:
             return OK, "waiting for joint states", values
         return OK, f"controlling: {int(w['steps'])} step(s) since the last report", values
@@ -308,6 +344,10 @@ class ControllerNode(Node):
         self._control(t_ns, q, v, ref)
 
     def _control(self, t_ns: int, q: np.ndarray, v: np.ndarray, ref: Reference) -> None:
+        assert self.controller is not None
+        if not self.active:
+            self.held = (t_ns, q, v, ref)   # the newest: answered on activate
+            return
         if self.staged is not None:
             self.controller.cfg, self.staged = self.staged, None
         cfg = self.controller.cfg
@@ -321,19 +361,21 @@ class ControllerNode(Node):
             return
         tau = out.tau
         if not np.isfinite(tau).all():
-            # never publish a non-finite torque (the plant ends the run on the report)
+            # never publish a non-finite torque (the plant ends the run on the report);
+            # the state's conditioning is reported with the failure
+            if out.cond > self._window["worst_cond"] or math.isinf(out.cond):
+                self._window["worst_cond"] = out.cond
             self._law_failed(t_ns, "non_finite_torque",
                              f"non-finite torque {tau} (k = {cfg.k:g}, pinv {cfg.pinv}, "
                              f"cond {out.cond:.3g})")
             return
         saturated = bool((np.abs(tau) > self.limits).any())
-        self.torque_pub.publish(joint_state(t_ns, self.names, q, v, tau))
+        self.torque_pub.publish(t_ns, q, v, tau)
         values = topics.controller_state_values(
             k=cfg.k, cond=out.cond, task_error=out.task_error, r=out.r, rdd_cmd=out.rdd_cmd,
             damping=cfg.damping, gravity=self.gravity, robust=cfg.pinv == "robust",
             saturated=bool(saturated))
-        self.state_pub.publish(joint_state(t_ns, self.fields, values, self.zeros,
-                                           self.zeros))
+        self.state_pub.publish(t_ns, values, self.zeros, self.zeros)
         self.stats.published[topics.TORQUE] += 1
         self.stats.published[topics.CONTROLLER_STATE] += 1
         self.steps += 1

@@ -125,12 +125,13 @@ def robust_torque(M: FloatArray, nle: FloatArray, r: FloatArray, J: FloatArray, 
     w, U = np.linalg.eigh(M)  # noqa: N806
     err = rd - r
     rdd_cmd = task_pd(rd, rd_dot, rd_ddot, r, J, v, kp, kd)
+    task_error = float(np.sqrt(err @ err))   # ||r_d - r|| [m]
     if not w[0] > 0.0:
-        return np.full(M.shape[0], np.nan), np.inf, 0.0, rdd_cmd, np.sqrt(err @ err), False
+        return np.full(M.shape[0], np.nan), np.inf, 0.0, rdd_cmd, task_error, False
     J_sharp, cond, ratio = robust_pinv(J, w, U, k, reg)  # noqa: N806
     b = rhs(rdd_cmd, dJv, J, nle, w, U)
     tau = torque(M, J_sharp, J, b, null_space_acc(kd_null, v), damping)
-    return tau, cond, ratio, rdd_cmd, np.sqrt(err @ err), True
+    return tau, cond, ratio, rdd_cmd, task_error, True
 
 
 JIT = False
@@ -138,8 +139,8 @@ if os.environ.get("REDRES_JIT", "1") != "0":
     try:
         import numba
     except ImportError:  # pragma: no cover - numba is a pinned dependency
-        numba = None
-    if numba is not None:
+        pass
+    else:
         _jit = numba.njit(cache=True, nogil=True)
         # the pieces first: robust_torque resolves them (as globals) when it compiles
         task_pd = _jit(task_pd)

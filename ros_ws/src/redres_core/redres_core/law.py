@@ -46,7 +46,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Mapping
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 from scipy.linalg import lapack
@@ -54,7 +54,7 @@ from scipy.linalg import lapack
 from redres_core import _kernels
 from redres_core.errors import LawError
 from redres_core.model import FloatArray, Robot, Terms
-from redres_core.params import SCHEMA
+from redres_core.params import SCHEMA, as_float
 
 PINV_METHODS: tuple[str, ...] = SCHEMA["pinv"].choices or ()
 
@@ -63,6 +63,11 @@ def _default(name: str) -> object:
     """Default of a controller parameter, from the schema (a fresh copy of a list)."""
     value = SCHEMA[name].default
     return list(value) if isinstance(value, list) else value
+
+
+def _default_gains(name: str) -> FloatArray:
+    """Default of a controller gain array, from the schema, as a new float array."""
+    return np.asarray(_default(name), dtype=float)
 
 
 @dataclass
@@ -80,15 +85,16 @@ class LawConfig:
         regularization: DLS threshold on sigma_min/sigma_max of A (0 = off) [-].
     """
 
-    k: float = _default("k")  # type: ignore[assignment]
-    kp: FloatArray | None = None
-    kd: FloatArray | None = None
-    kd_null: FloatArray | None = None
-    damping: bool = _default("damping")  # type: ignore[assignment]
-    pinv: str = _default("pinv")  # type: ignore[assignment]
-    regularization: float = _default("regularization")  # type: ignore[assignment]
+    k: float = as_float("k", SCHEMA["k"].default)
+    kp: FloatArray = field(default_factory=lambda: _default_gains("kp"))
+    kd: FloatArray = field(default_factory=lambda: _default_gains("kd"))
+    kd_null: FloatArray = field(default_factory=lambda: _default_gains("kd_null"))
+    damping: bool = bool(SCHEMA["damping"].default)
+    pinv: str = str(SCHEMA["pinv"].default)
+    regularization: float = as_float("regularization", SCHEMA["regularization"].default)
 
     def __post_init__(self) -> None:
+        # a gain given as a list (or as None: the default) becomes a float array
         for name in ("kp", "kd", "kd_null"):
             value = getattr(self, name)
             setattr(self, name, np.asarray(_default(name) if value is None else value,
@@ -105,12 +111,12 @@ class LawConfig:
         def get(name: str) -> object:
             return params[name] if name in params else _default(name)
 
-        return cls(k=float(get("k")),  # type: ignore[arg-type]
+        return cls(k=as_float("k", get("k")),
                    kp=np.asarray(get("kp"), dtype=float),
                    kd=np.asarray(get("kd"), dtype=float),
                    kd_null=np.asarray(get("kd_null"), dtype=float),
                    damping=bool(get("damping")), pinv=str(get("pinv")),
-                   regularization=float(get("regularization")))  # type: ignore[arg-type]
+                   regularization=as_float("regularization", get("regularization")))
 
 
 @dataclass(slots=True)

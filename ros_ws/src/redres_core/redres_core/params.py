@@ -185,10 +185,10 @@ SCHEMA_LIST: tuple[ParamSpec, ...] = (
               "lockstep: each step waits for its torque (deterministic); realtime: the plant "
               "steps on the wall clock with a zero-order hold on the last torque received.",
               _ALL, read_only=True, choices=("lockstep", "realtime")),
-    ParamSpec("autostart", ParamType.BOOL, True,
-              "Start stepping once a controller is connected; false: wait for the "
-              "~/start service (std_srvs/Trigger), as the launcher does.", (NODE_SIM,),
-              read_only=True),
+    ParamSpec("autostart", ParamType.BOOL, False,
+              "Configure and activate the node at start-up; false: it waits, unconfigured, "
+              "for the lifecycle transitions (~/change_state), as the launcher drives them.",
+              _ALL, read_only=True),
     ParamSpec("tau_bound", ParamType.DOUBLE, 1.0e6,
               "A torque above this (any joint) counts as divergence and stops the run [N m].",
               (NODE_SIM,), range=(0.0, 1e300)),
@@ -223,7 +223,45 @@ def defaults() -> dict[str, ParamValue]:
 
 
 def _copy(value: ParamValue) -> ParamValue:
-    return list(value) if isinstance(value, list) else value
+    return value.copy() if isinstance(value, list) else value
+
+
+def as_float(name: str, value: object) -> float:
+    """``float(value)`` of a number parameter's value (``name`` for the error), typed.
+
+    The values of a flat parameter dict are a union (:data:`ParamValue`); this narrows one
+    known to be a double or an integer (a bool counts as an integer, as in ``float``).
+
+    Raises:
+        ConfigError: ``value`` is not a number.
+    """
+    if not isinstance(value, (int, float)):
+        raise ConfigError(f"parameter '{name}' must be a number, got {value!r}", name=name)
+    return float(value)
+
+
+def param_float(params: Mapping[str, object], name: str) -> float:
+    """The number parameter ``name`` of a flat dict as a float (see :func:`as_float`).
+
+    Raises:
+        KeyError: ``params`` lacks ``name``.
+        ConfigError: its value is not a number.
+    """
+    return as_float(name, params[name])
+
+
+def param_floats(params: Mapping[str, object], name: str) -> list[float]:
+    """The double-array parameter ``name`` of a flat dict, typed (the list itself).
+
+    Raises:
+        KeyError: ``params`` lacks ``name``.
+        ConfigError: its value is not a list of numbers.
+    """
+    value = params[name]
+    if not isinstance(value, list) or not all(isinstance(x, (int, float)) for x in value):
+        raise ConfigError(f"parameter '{name}' must be a list of numbers, got {value!r}",
+                          name=name)
+    return value
 
 
 def coerce(name: str, value: Any) -> ParamValue:

@@ -25,7 +25,16 @@ from redres_core.integrator import get_integrator
 from redres_core.law import Controller, LawConfig, LawOutput, Reference
 from redres_core.metrics import summarize
 from redres_core.model import FloatArray, Robot, robot_from_params
-from redres_core.params import NODE_CONTROLLER, ParamValue, check_lengths, coerce, node_params
+from redres_core.params import (
+    NODE_CONTROLLER,
+    ParamValue,
+    as_float,
+    check_lengths,
+    coerce,
+    node_params,
+    param_float,
+    param_floats,
+)
 from redres_core.topics import dt_to_ns, ns_to_s
 from redres_core.traj import Trajectory, trajectory_from_params
 from redres_core.verdict import RunFacts, tolerances, verdict_fields
@@ -160,12 +169,13 @@ def apply_controller_param(cfg: LawConfig, name: str, value: ParamValue) -> LawC
         raise ConfigError(f"parameter '{name}' cannot change during a run", name=name)
     value = coerce(name, value)
     old = getattr(cfg, name)
-    if isinstance(old, np.ndarray):
-        if len(value) != len(old):  # type: ignore[arg-type]
+    new: Any = value          # the LawConfig field of that name: its type depends on the name
+    if isinstance(old, np.ndarray) and isinstance(value, list):   # a gain array
+        if len(value) != len(old):
             raise ConfigError(f"parameter '{name}' must have {len(old)} elements, got "
-                              f"{len(value)}", name=name)  # type: ignore[arg-type]
-        value = np.asarray(value, dtype=float)
-    return replace(cfg, **{name: value})
+                              f"{len(value)}", name=name)
+        new = np.asarray(value, dtype=float)
+    return replace(cfg, **{name: new})
 
 
 def build(params: Mapping[str, ParamValue]) -> tuple[Robot, Trajectory, LawConfig]:
@@ -177,18 +187,18 @@ def build(params: Mapping[str, ParamValue]) -> tuple[Robot, Trajectory, LawConfi
 
 def n_steps(params: Mapping[str, ParamValue]) -> int:
     """Number of plant steps of a run: (duration + settle) / dt, rounded."""
-    total = float(params["duration"]) + float(params["settle"])  # type: ignore[arg-type]
-    return round(total / float(params["dt"]))  # type: ignore[arg-type]
+    total = param_float(params, "duration") + param_float(params, "settle")
+    return round(total / param_float(params, "dt"))
 
 
 def run_headless(params: Mapping[str, ParamValue],
                  changes: Sequence[Change] = ()) -> SimRun:
     """Run a scenario in-process, deterministically, and return its arrays."""
     robot, trajectory, cfg = build(params)
-    plant = Plant(robot.copy(), params["q0"], float(params["dt"]),  # type: ignore[arg-type]
+    plant = Plant(robot.copy(), param_floats(params, "q0"), param_float(params, "dt"),
                   str(params["integrator"]))
     controller = Controller(robot, cfg)
-    tau_bound = float(params["tau_bound"])  # type: ignore[arg-type]
+    tau_bound = param_float(params, "tau_bound")
     steps = n_steps(params)
     pending = sorted(changes, key=lambda c: c.t_ns)
     applied_changes: list[Change] = []
@@ -271,7 +281,7 @@ def _loop(rows: int, plant: Plant, controller: Controller, trajectory: Trajector
                 controller.cfg = apply_controller_param(controller.cfg, change.name,
                                                         change.value)
             elif change.name == "tau_bound":
-                tau_bound = float(coerce("tau_bound", change.value))  # type: ignore[arg-type]
+                tau_bound = as_float("tau_bound", coerce("tau_bound", change.value))
                 quiet = min(plant.limit_min, tau_bound)
                 quiet2 = quiet * quiet
             else:

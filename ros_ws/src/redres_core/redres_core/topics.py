@@ -6,6 +6,14 @@ on names, types and the layout of ``/redres/controller_state`` without a ROS ins
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:
+    from collections.abc import Sequence
+
+    import numpy as np
+    import numpy.typing as npt
+
 CLOCK = "/clock"
 JOINT_STATES = "/joint_states"
 REFERENCE = "/redres/reference"
@@ -37,12 +45,14 @@ CONTROLLER_STATE_FIELDS: tuple[str, ...] = (
 )
 
 def controller_state_values(*, k: float, cond: float, task_error: float,
-                            r: tuple[float, float] | list[float],
-                            rdd_cmd: tuple[float, float] | list[float], damping: bool,
-                            gravity: bool, robust: bool, saturated: bool) -> list[float]:
+                            r: Sequence[float] | npt.NDArray[np.float64],
+                            rdd_cmd: Sequence[float] | npt.NDArray[np.float64],
+                            damping: bool, gravity: bool, robust: bool,
+                            saturated: bool) -> list[float]:
     """One ``/redres/controller_state`` row, in :data:`CONTROLLER_STATE_FIELDS` order.
 
-    Units: cond [-], task_error [m], r [m], rdd_cmd [m/s^2]; bools as 0.0/1.0.
+    Units: cond [-], task_error [m], r [m], rdd_cmd [m/s^2] (x, y: a sequence or a float
+    array, as the law gives them); bools as 0.0/1.0.
     """
     return [float(k), float(cond), float(task_error), float(r[0]), float(r[1]),
             float(rdd_cmd[0]), float(rdd_cmd[1]), 1.0 if damping else 0.0,

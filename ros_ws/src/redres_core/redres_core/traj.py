@@ -16,7 +16,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Mapping
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Protocol
 
 import numpy as np
@@ -24,6 +24,7 @@ import numpy as np
 from redres_core.errors import ConfigError
 from redres_core.law import Reference
 from redres_core.model import FloatArray, Robot
+from redres_core.params import param_float
 
 
 class Path(Protocol):
@@ -80,15 +81,17 @@ class LinearPath:
 
     start: FloatArray
     end: FloatArray
+    #: end - start [m], computed once (not an argument, not compared)
+    _delta: FloatArray = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "_delta", self.end - self.start)
 
     def r(self, s: float) -> FloatArray:
-        return self.start + s * self._delta  # type: ignore[attr-defined]
+        return self.start + s * self._delta
 
     def dr(self, s: float) -> FloatArray:
-        return self._delta.copy()  # type: ignore[attr-defined]
+        return self._delta.copy()
 
     def ddr(self, s: float) -> FloatArray:
         return 0.0 * self.start
@@ -170,9 +173,9 @@ def path_from_params(params: Mapping[str, object], robot: Robot) -> Path:
         return LinearPath(start=start, end=np.asarray(params["linear.end"], dtype=float))
     if kind == "circular":
         return CircularPath(center=np.asarray(params["circular.center"], dtype=float),
-                            radius=float(params["circular.radius"]),  # type: ignore[arg-type]
-                            turns=float(params["circular.turns"]),  # type: ignore[arg-type]
-                            phase=float(params["circular.phase"]))  # type: ignore[arg-type]
+                            radius=param_float(params, "circular.radius"),
+                            turns=param_float(params, "circular.turns"),
+                            phase=param_float(params, "circular.phase"))
     if kind == "hold":
         return HoldPath(point=start)
     raise ConfigError(f"unknown path '{kind}' (linear, circular, hold)", name="path")
@@ -181,4 +184,4 @@ def path_from_params(params: Mapping[str, object], robot: Robot) -> Path:
 def trajectory_from_params(params: Mapping[str, object], robot: Robot) -> Trajectory:
     """The scenario's trajectory: its path on a cubic timing law of ``duration``."""
     return Trajectory(path=path_from_params(params, robot),
-                      timing=CubicTiming(T=float(params["duration"])))  # type: ignore[arg-type]
+                      timing=CubicTiming(T=param_float(params, "duration")))

@@ -14,7 +14,8 @@ outcome              when                                                     ex
 ===================  =======================================================  =========
 ``diverged``         the plant (or the headless loop) stopped on divergence    3
 ``interrupted``      stopped by a signal (SIGINT/SIGTERM) before its end       130
-``incomplete``       ended before its last step without saying why             1
+``incomplete``       ended before its last step without saying why, or its     1
+                     record lacks messages the run published
 ``foreign_data``     messages from outside the launch reached its topics       4
 ``behind_realtime``  realtime mode held torque on more than ``held_share_max``  4
 ``off_path``         max task error above ``task_error_tol`` (or not finite)   4
@@ -28,8 +29,9 @@ import json
 import math
 from collections.abc import Mapping
 from dataclasses import asdict, dataclass, fields, replace
-from typing import Any
+from typing import Any, TypedDict
 
+from redres_core import topics as T
 from redres_core.errors import ExitCode
 
 #: the key of the plant's final ``/diagnostics`` value that carries the facts as JSON.
@@ -61,6 +63,8 @@ class RunFacts:
         held_steps: realtime steps integrated with the watchdog's safe torque.
         watchdog_engagements: times the watchdog engaged after the first torque.
         foreign_messages: messages on the run's topics from outside the launch (dropped).
+        missing_messages: step messages the run published that its record lacks (a bag
+            whose recorder matched a publisher late); 0 where it cannot be known.
         max_task_error: max ||r_d - f(q)|| over the run [m] (NaN: not known yet).
         task_error_tol: the run is off the path above this [m].
         held_share_max: realtime is not kept above this share of held steps [-].
@@ -77,6 +81,7 @@ class RunFacts:
     held_steps: int = 0
     watchdog_engagements: int = 0
     foreign_messages: int = 0
+    missing_messages: int = 0
     max_task_error: float = math.nan
     task_error_tol: float = TASK_ERROR_TOL
     held_share_max: float = HELD_SHARE_MAX
@@ -155,6 +160,10 @@ def judge(f: RunFacts) -> Verdict:
     if not f.complete:
         return Verdict("incomplete", f"ended after {f.steps_done} of {f.steps_planned} "
                        "steps without a final report (a node died?)", ExitCode.FAILURE)
+    if f.missing_messages:
+        return Verdict("incomplete", f"the record lacks {f.missing_messages} of the run's "
+                       "step messages (the recorder matched a publisher late?)",
+                       ExitCode.FAILURE)
     if f.foreign_messages:
         return Verdict("foreign_data", f"{f.foreign_messages} messages from outside the "
                        "launch reached its topics (dropped from the bag)", ExitCode.UNTRUE)
@@ -173,7 +182,29 @@ def judge(f: RunFacts) -> Verdict:
     return Verdict("ok", "", ExitCode.OK)
 
 
-def tolerances(params: Mapping[str, Any]) -> dict[str, float]:
+def expected_step_counts(f: RunFacts) -> dict[str, int]:
+    """Messages per step topic that a record of the run holds when nothing was lost.
+
+    Known only for a run that ended complete and did not diverge: its plant published the
+    state at t_0 ... t_S (S = ``steps_done``) with its ``/clock``, so every step topic
+    holds S + 1 messages in lockstep and headless runs (the trajectory node previews up to
+    t_S, the controller answers every state); in realtime the controller answers a subset
+    of the states, so only ``/clock`` and ``/joint_states`` are known. Else ``{}``.
+    """
+    if not f.complete or f.diverged or f.interrupted:
+        return {}
+    topics = (T.CLOCK, T.JOINT_STATES) if f.mode == "realtime" else T.STEP_TOPICS
+    return {topic: f.steps_done + 1 for topic in topics}
+
+
+class Tolerances(TypedDict):
+    """The two tolerances of :class:`RunFacts`, as its keyword arguments."""
+
+    task_error_tol: float
+    held_share_max: float
+
+
+def tolerances(params: Mapping[str, Any]) -> Tolerances:
     """``task_error_tol`` and ``held_share_max`` of a flat scenario dict (defaults if absent),
     as :class:`RunFacts` keyword arguments."""
     return {"task_error_tol": float(params.get("task_error_tol", TASK_ERROR_TOL)),
@@ -195,4 +226,5 @@ def verdict_fields(f: RunFacts) -> dict[str, Any]:
             "late_steps": f.late_steps,
             "held_steps": f.held_steps, "held_share": f.held_share,
             "watchdog_engagements": f.watchdog_engagements,
-            "foreign_messages": f.foreign_messages, "task_error_tol": f.task_error_tol}
+            "foreign_messages": f.foreign_messages,
+            "missing_messages": f.missing_messages, "task_error_tol": f.task_error_tol}

@@ -18,7 +18,10 @@ to the bag's ``custom_data`` exactly as the launcher writes it
 the bag like a launch's.
 
 The record ends when the run ended (complete, diverged or interrupted), on the caller's stop
-flag (SIGINT) or at the timeout; then the recorder drains briefly and closes the bag.
+flag (SIGINT) or at the timeout; then the recorder takes what is still coming: for a run
+that ended complete, until the bag holds every step message its facts account for
+(:func:`redres_core.verdict.expected_step_counts`; a loaded machine delivers a backlog
+late, :meth:`redres_recorder.recorder.Recorder.finish`), else briefly; and closes the bag.
 """
 
 from __future__ import annotations
@@ -42,8 +45,8 @@ from redres_core.params import (
     defaults,
     node_params,
 )
-from redres_core.verdict import FACTS_KEY, RunFacts
-from redres_recorder.recorder import DRAIN_S, Recorder
+from redres_core.verdict import FACTS_KEY, RunFacts, expected_step_counts
+from redres_recorder.recorder import Recorder
 
 #: after the run ended, longest wait for parameters not fetched yet [s].
 PARAMS_WAIT_S = 5.0
@@ -187,6 +190,8 @@ class RecordResult:
     missing: list[str] = field(default_factory=list)
     stopped: bool = False
     timed_out: bool = False
+    #: the bag holds every step message the run's facts account for
+    complete_record: bool = True
     report: dict[str, Any] = field(default_factory=dict)
 
 
@@ -207,9 +212,12 @@ def final_facts(msg: Any) -> RunFacts | None:
 
 def record(out: Path, *, scenario: str = "by_hand", timeout: float | None = None,
            stop: Callable[[], int] = lambda: 0,
-           ready: Callable[[], None] = lambda: None) -> RecordResult:
+           ready: Callable[[], None] = lambda: None,
+           topics_up: Callable[[], None] = lambda: None) -> RecordResult:
     """Record until the run ended, ``stop()`` (signals received) is non-zero or ``timeout``
-    [s] passed; a second signal skips the final drain.
+    [s] passed; a second signal skips the final drain. ``ready()`` is called once the bag
+    exists, ``topics_up()`` once every step topic has a publisher (the nodes are
+    configured: time to activate them).
 
     Raises:
         redres_bag.BagExistsError: ``out`` exists (nothing written).
@@ -258,7 +266,7 @@ def record(out: Path, *, scenario: str = "by_hand", timeout: float | None = None
         ready()
         t0 = time.monotonic()
         ended_at: float | None = None
-        plant_seen, next_graph_look = False, 0.0
+        plant_seen, next_graph_look, up = False, 0.0, False
         while rec.error is None:
             rec.spin_once(SPIN_S)
             for _ in range(8):
@@ -275,6 +283,9 @@ def record(out: Path, *, scenario: str = "by_hand", timeout: float | None = None
                 next_graph_look = now + GRAPH_LOOK_S
                 present = NODE_SIM in helper.get_node_names()
                 plant_seen = plant_seen or present
+                if not up and all(helper.count_publishers(t) for t in T.STEP_TOPICS):
+                    up = True
+                    topics_up()
                 if plant_seen and not present and ended_at is None:
                     ended_at = now
             if result.facts is not None and ended_at is None:
@@ -284,10 +295,9 @@ def record(out: Path, *, scenario: str = "by_hand", timeout: float | None = None
             if timeout is not None and now - t0 > timeout:
                 result.timed_out = True
                 break
-        deadline = time.monotonic() + DRAIN_S
-        while rec.error is None and stop() < 2 and time.monotonic() < deadline:
-            rec.drain()
-            rec.spin_once(SPIN_S)
+        # what the run's facts say it published (an ended run), else a short drain
+        expected = expected_step_counts(result.facts) if result.facts is not None else {}
+        result.complete_record = rec.finish(expected or None, lambda: stop() >= 2)
         result.missing = fetcher.missing
         if fetcher.done and rec.writer is not None and not rec.writer.closed:
             params = resolve_params(fetcher.values)

@@ -25,7 +25,6 @@ import array
 import json
 import math
 import os
-import sys
 import time
 from collections import Counter
 from collections.abc import Callable, Sequence
@@ -38,14 +37,12 @@ from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rclpy.clock import Clock as RclpyClock
 from rclpy.clock import ClockType
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
-from rclpy.task import Future
 from sensor_msgs.msg import JointState
 
 from redres_core import topics
-from redres_core.errors import ExitCode, RedresError
+from redres_core.errors import ExitCode
 from redres_ros.rclpy_private import clock_subscription
 
 #: QoS of every redres step topic: reliable, KEEP_ALL, TRANSIENT_LOCAL. Transient-local
@@ -62,8 +59,8 @@ RELIABLE_ALL = QoSProfile(history=HistoryPolicy.KEEP_ALL, depth=1,
 #: joint states and references, the trajectory node's clock): reliable and transient-local
 #: like :data:`RELIABLE_ALL` (compatible with its writers), but KEEP_LAST 1, so that a
 #: reader that fell behind takes the newest sample instead of working through a backlog of
-#: stale ones (with KEEP_ALL a controller once 40 ms behind stayed 40 ms behind: its torques
-#: came 30-100 steps late and the arm diverged; docs/robustness.md, realtime mode).
+#: stale ones (with KEEP_ALL a controller that fell behind stays behind; docs/robustness.md,
+#: realtime mode).
 LATEST_ONLY = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
                          reliability=ReliabilityPolicy.RELIABLE,
                          durability=DurabilityPolicy.TRANSIENT_LOCAL)
@@ -133,6 +130,34 @@ def joint_state(t_ns: int, names: Sequence[str], position: Sequence[float] | np.
     msg.velocity = f64(velocity)
     msg.effort = f64(effort)
     return msg
+
+
+#: publish the step topics as serialised templates (:mod:`redres_core.wire`); ``0`` in
+#: ``REDRES_RAW_PUBLISH`` builds rclpy messages instead (the baseline of bench/bench_lockstep)
+RAW_PUBLISH = os.environ.get("REDRES_RAW_PUBLISH", "1") != "0"
+
+
+class JointStatePublisher:
+    """A step topic of type JointState with fixed ``names`` (reliable, keep-all,
+    transient-local). ``publish(t_ns, position, velocity, effort)`` sends the message's CDR
+    bytes from a template (:class:`redres_core.wire.JointStateTemplate`), or with
+    :data:`RAW_PUBLISH` false, the rclpy message of :func:`joint_state`: the same message
+    on the wire either way."""
+
+    def __init__(self, node: Node, topic: str, names: Sequence[str]) -> None:
+        from redres_core.wire import JointStateTemplate
+
+        self.pub = node.create_publisher(JointState, topic, RELIABLE_ALL)
+        self.names = list(names)
+        self._encode = JointStateTemplate(self.names).encode
+
+    def publish(self, t_ns: int, position: Sequence[float] | np.ndarray,
+                velocity: Sequence[float] | np.ndarray,
+                effort: Sequence[float] | np.ndarray) -> None:
+        if RAW_PUBLISH:
+            self.pub.publish(self._encode(t_ns, position, velocity, effort))
+        else:
+            self.pub.publish(joint_state(t_ns, self.names, position, velocity, effort))
 
 
 class Stats:
@@ -252,8 +277,9 @@ class DiagnosticsPublisher:
         self.pub = node.create_publisher(DiagnosticArray, topics.DIAGNOSTICS, RELIABLE_ALL)
         self.timer = node.create_timer(DIAGNOSTICS_PERIOD_S, self.publish,
                                        clock=RclpyClock(clock_type=ClockType.STEADY_TIME))
-        if isinstance(getattr(node, "drop", None), Drops):
-            node.drop.on_drop = lambda: self.escalate(WARN)
+        drops = getattr(node, "drop", None)
+        if isinstance(drops, Drops):
+            drops.on_drop = lambda: self.escalate(WARN)
         self._last_event = -math.inf
         self.last_level: bytes = OK
         self.stats.published[topics.DIAGNOSTICS] += 0
@@ -351,10 +377,9 @@ def linger(node: Node, timeout_s: float = LINGER_S) -> list[str]:
     """Wait (bounded) until every reader acknowledged what ``node`` published.
 
     A message published just before a process exits can be lost although the writer is
-    reliable (the reader has not taken it yet, and no writer is left to repair it): 1 of
-    20 publish-then-exit trials here, so the launcher's count check failed now and then on
-    the final /diagnostics. ``wait_for_all_acked`` returns at once for a writer without
-    readers or without unacknowledged data.
+    reliable (the reader has not taken it yet, and no writer is left to repair it;
+    measurements in docs/notes/ros-transport.md). ``wait_for_all_acked`` returns at once
+    for a writer without readers or without unacknowledged data.
 
     Returns:
         the topics whose readers had not acknowledged everything by the deadline (the
@@ -383,68 +408,12 @@ def run_node(name: str, factory: Callable[[], Node],
     Follows ros2/demos (jazzy): ``rclpy.init(args=args)``, spin in ``try``,
     ``rclpy.try_shutdown()`` in ``finally``; but SIGINT/SIGTERM are handled here instead of
     by rclpy (``SignalHandlerOptions.NO``): the signal ends the spin loop while the context
-    is still valid, so the node's ``on_shutdown()`` (if any) can still publish its final
+    is still valid, so the node's ``on_signal()`` (if any) can still publish its final
     ``/diagnostics`` before it is destroyed. A second signal interrupts at once. A node may
     expose ``done`` (an ``rclpy.task.Future`` whose result is the exit code) to end on its
-    own, and ``stats`` (:class:`Stats`), written at exit.
+    own, and ``stats`` (:class:`Stats`), written at exit. The one-node case of
+    :func:`redres_ros.compose.run_nodes` (the composed graph's process body).
     """
-    import signal
+    from redres_ros.compose import run_nodes
 
-    from rclpy.signals import SignalHandlerOptions
-
-    stop = {"signals": 0}
-    wake = Future()
-
-    def on_signal(signum: int, _frame: Any) -> None:
-        stop["signals"] += 1
-        if stop["signals"] > 1:
-            raise KeyboardInterrupt
-        if not wake.done():
-            wake.set_result(None)
-
-    old = {sig: signal.signal(sig, on_signal) for sig in (signal.SIGINT, signal.SIGTERM)}
-    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
-    node: Node | None = None
-    code = EXIT_OK
-    try:
-        node = factory()
-        executor = make_executor()
-        executor.add_node(node)
-        done = getattr(node, "done", None)
-        if done is None:
-            done = Future()
-        done.add_done_callback(lambda _f: wake.done() or wake.set_result(None))
-        while rclpy.ok() and not wake.done():
-            executor.spin_until_future_complete(wake, timeout_sec=SPIN_TIMEOUT_S)
-        if done.done():
-            code = int(done.result())
-        else:
-            if hasattr(node, "stats") and not node.stats.exit_reason:
-                node.stats.exit_reason = "shutdown"
-            on_shutdown = getattr(node, "on_shutdown", None)
-            if on_shutdown is not None and rclpy.ok():
-                on_shutdown()
-    except (KeyboardInterrupt, ExternalShutdownException):
-        code = EXIT_OK
-        if node is not None and hasattr(node, "stats") and not node.stats.exit_reason:
-            node.stats.exit_reason = "shutdown"
-    except RedresError as err:
-        print(f"[{name}] error: {err}", file=sys.stderr, flush=True)
-        code = EXIT_CONFIG
-    finally:
-        try:
-            if node is not None:
-                unacked = linger(node)
-                if unacked:
-                    print(f"[{name}] warning: readers did not acknowledge the last "
-                          f"messages on {', '.join(unacked)} within {LINGER_S:g} s; they "
-                          "may be lost", file=sys.stderr, flush=True)
-                stats = getattr(node, "stats", None)
-                if stats is not None:
-                    stats.write()
-                node.destroy_node()
-            rclpy.try_shutdown()
-        finally:
-            for sig, handler in old.items():
-                signal.signal(sig, handler)
-    return code
+    return run_nodes([(name, factory)], args, label=name)

@@ -3,6 +3,12 @@
 Publishes ``/clock`` and ``/joint_states`` (effort = torque applied over the step that just
 ended) and subscribes to ``/redres/torque``. The physics is :class:`redres_core.sim.Plant`.
 
+A lifecycle node (:class:`redres_ros.lifecycle.ManagedNode`): configure builds the plant
+at q0 and its topics; activate starts the run as soon as a controller is connected (a
+publisher on ``/redres/torque`` and a reader of ``/joint_states``), so the recorder and the
+other nodes can be made ready first; deactivate (or shutdown) during the run ends it
+*interrupted*. The process ends when its run has ended.
+
 lockstep (default)
     step i: publish ``/clock`` = t_i and the state at t_i, wait for the torque stamped
     t_i, integrate one step. Deterministic whatever the load; a torque that does not come
@@ -45,38 +51,38 @@ from __future__ import annotations
 import math
 import time
 from collections.abc import Sequence
+from typing import Any
 
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray
-from rclpy.node import Node
-from rclpy.task import Future
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
-from std_srvs.srv import Trigger
 
 from redres_core import topics
 from redres_core.model import robot_from_params
-from redres_core.params import NODE_CONTROLLER, NODE_SIM, check_lengths
+from redres_core.params import NODE_CONTROLLER, NODE_SIM, ParamValue, check_lengths
 from redres_core.sim import Plant, n_steps
 from redres_core.verdict import FACTS_KEY, RunFacts
+from redres_core.wire import clock_bytes
 from redres_ros.common import (
     ERROR,
     EXIT_OK,
     EXIT_TIMEOUT,
     OK,
+    RAW_PUBLISH,
     RELIABLE_ALL,
     WARN,
     DiagnosticsPublisher,
     Drops,
-    Stats,
+    JointStatePublisher,
     Throttle,
     drop_values,
-    joint_state,
     run_node,
     to_stamp,
     valid_stamp_ns,
 )
-from redres_ros.params import declare_schema_params, validate_update
+from redres_ros.lifecycle import ManagedNode
+from redres_ros.params import validate_update
 
 #: joint damping of the safe behaviour (realtime watchdog) [N m s/rad]
 SAFE_DAMPING = 20.0
@@ -89,14 +95,19 @@ CATCHUP_STEPS = 10
 TORQUE_DROPS = ("wrong_names", "wrong_length", "non_finite", "bad_stamp", "stale")
 
 
-class SimNode(Node):
-    """The plant as a ROS node (see the module docstring)."""
+class SimNode(ManagedNode):
+    """The plant as a ROS lifecycle node (see the module docstring)."""
 
-    def __init__(self) -> None:
-        super().__init__(NODE_SIM)
-        self.stats = Stats(NODE_SIM)
-        self.done: Future = Future()
-        p = declare_schema_params(self, NODE_SIM)
+    def __init__(self, **node_kwargs: Any) -> None:
+        super().__init__(NODE_SIM, **node_kwargs)
+        self.add_on_set_parameters_callback(lambda ps: validate_update(ps, node=self))
+        self.add_post_set_parameters_callback(self._on_params_set)
+        self.drop = Drops(self, self.stats, TORQUE_DROPS)
+        self.running = False
+        self.finished = False
+
+    def configure(self, p: dict[str, ParamValue]) -> None:
+        """The model, the plant at q0, the topics and ``/diagnostics`` (inactive: no run)."""
         self.params = p
         robot = robot_from_params(p)
         check_lengths(p, nq=robot.nq, nv=robot.nv, ntask=robot.ntask, node=NODE_SIM)
@@ -112,14 +123,11 @@ class SimNode(Node):
         self.held_share_max = float(p["held_share_max"])  # type: ignore[arg-type]
         limits = np.array(robot.model.velocityLimit, dtype=float)
         self.velocity_limits = np.where(limits > 0.0, limits, np.inf)   # 0: no limit given
-        self.add_on_set_parameters_callback(lambda ps: validate_update(ps, node=self))
-        self.add_post_set_parameters_callback(self._on_params_set)
         self.clock_pub = self.create_publisher(Clock, topics.CLOCK, RELIABLE_ALL)
-        self.state_pub = self.create_publisher(JointState, topics.JOINT_STATES, RELIABLE_ALL)
+        self.state_pub = JointStatePublisher(self, topics.JOINT_STATES, self.names)
         self.create_subscription(JointState, topics.TORQUE, self._on_torque, RELIABLE_ALL)
         self.create_subscription(DiagnosticArray, topics.DIAGNOSTICS, self._on_diagnostics,
                                  RELIABLE_ALL)
-        self.create_service(Trigger, "~/start", self._on_start)
         self.running = False
         self.finished = False
         self.diverged = False
@@ -127,7 +135,6 @@ class SimNode(Node):
         self.reason = ""
         self.diverged_reason = ""
         self.last_progress = time.monotonic()
-        self.drop = Drops(self, self.stats, TORQUE_DROPS)
         self.latest_tau = np.zeros(self.nv)
         self.latest_tau_wall = -math.inf
         self.latest_tau_ns = -1
@@ -144,16 +151,34 @@ class SimNode(Node):
         self.watchdog_ticks = 0                    # steps held by the watchdog
         self.watchdog_since: float | None = None
         self._window = self._new_window()
+        self._start_timer: Any = None
         self._update_stats()
         self.diagnostics = DiagnosticsPublisher(self, self.stats, self._report,
                                                 lambda: self.plant.t_ns)
-        if p["autostart"]:
-            self._autostart_timer = self.create_timer(0.05, self._try_autostart)
         self.create_timer(0.1, self._check_timeout)
         self.get_logger().info(
-            f"plant ready: {self.last_step} steps of {p['dt']} s, {p['integrator']}, "
-            f"{p['mode']}, gravity {p['gravity']}"
-            + ("" if p["autostart"] else "; waiting for ~/start"))
+            f"plant configured: {self.last_step} steps of {p['dt']} s, {p['integrator']}, "
+            f"{p['mode']}, gravity {p['gravity']}; the run starts when it is active and a "
+            "controller is connected")
+
+    def activate(self) -> None:
+        """The run starts as soon as a controller is connected (a torque publisher and a
+        joint-state reader), at once when it already is."""
+        if self.finished or self.running:
+            return
+        self._start_timer = self.create_timer(0.02, self._try_start)
+        self._try_start()
+        self.diagnostics.publish_now()
+
+    def deactivate(self) -> None:
+        """A run under way ends *interrupted* (its final status says so) and the process
+        ends; before the run started, the plant just waits again."""
+        if self._start_timer is not None:
+            self.destroy_timer(self._start_timer)
+            self._start_timer = None
+        if self.running and not self.finished:
+            self._interrupt(f"deactivated at step {self.plant.step_index}")
+            self.done.set_result(EXIT_OK)
 
     # --- control flow -------------------------------------------------------------------
     def _run_info(self) -> dict[str, object]:
@@ -182,26 +207,17 @@ class SimNode(Node):
         return {"saturated": 0, "velocity": 0, "max_speed_ratio": 0.0, "watchdog_ticks": 0,
                 "late": 0, "max_lateness": 0.0}
 
-    def _try_autostart(self) -> None:
-        if self.running or self.finished:
-            self._autostart_timer.cancel()
+    def _try_start(self) -> None:
+        if not self.active or self.running or self.finished:
+            if self._start_timer is not None:
+                self.destroy_timer(self._start_timer)
+                self._start_timer = None
             return
         if self.count_publishers(topics.TORQUE) >= 1 and \
-                self.state_pub.get_subscription_count() >= 1:
-            self._autostart_timer.cancel()
+                self.state_pub.pub.get_subscription_count() >= 1:
+            self.destroy_timer(self._start_timer)
+            self._start_timer = None
             self._start()
-
-    def _on_start(self, request: Trigger.Request, response: Trigger.Response
-                  ) -> Trigger.Response:
-        del request
-        if self.running or self.finished:
-            response.success = False
-            response.message = "already started"
-            return response
-        self._start()
-        response.success = True
-        response.message = f"started: {self.last_step} steps"
-        return response
 
     def _start(self) -> None:
         self.running = True
@@ -265,11 +281,13 @@ class SimNode(Node):
     # --- messages -----------------------------------------------------------------------
     def _publish_state(self) -> None:
         t_ns = self.plant.t_ns
-        clock = Clock()
-        clock.clock = to_stamp(t_ns)
-        self.clock_pub.publish(clock)
-        self.state_pub.publish(joint_state(t_ns, self.names, self.plant.q, self.plant.v,
-                                           self.plant.applied))
+        if RAW_PUBLISH:
+            self.clock_pub.publish(clock_bytes(t_ns))
+        else:
+            clock = Clock()
+            clock.clock = to_stamp(t_ns)
+            self.clock_pub.publish(clock)
+        self.state_pub.publish(t_ns, self.plant.q, self.plant.v, self.plant.applied)
         self.stats.published[topics.CLOCK] += 1
         self.stats.published[topics.JOINT_STATES] += 1
 
@@ -436,13 +454,18 @@ class SimNode(Node):
         return True
 
     # --- diagnostics ----------------------------------------------------------------------
-    def on_shutdown(self) -> None:
-        """Stopped by a signal: the final report on /diagnostics (facts: interrupted,
-        unless the run had ended already)."""
+    def on_signal(self) -> None:
+        """Stopped by a signal (or the shutdown transition): the final report on
+        /diagnostics (facts: interrupted, unless the run had ended already)."""
+        if self.configured:
+            self._interrupt("stopped by a signal before the end of the run")
+
+    def _interrupt(self, reason: str) -> None:
+        """The final report of a run stopped before its end (facts: interrupted)."""
         if not self.finished and not self.done.done():
             self.signalled = True
             self.running = False
-            self.reason = "stopped by a signal before the end of the run"
+            self.reason = reason
         self._update_stats()
         self.diagnostics.publish()
 
@@ -462,7 +485,8 @@ class SimNode(Node):
                  and self.wall0 is None
                  else "running" if self.running
                  else "stopped" if self.done.done() or self.signalled
-                 else "waiting for start")
+                 else "waiting for a controller" if self.active
+                 else "inactive")
         values: dict[str, object] = {
             "state": state, "mode": "realtime" if self.realtime else "lockstep",
             "step": self.plant.step_index, "t_ns": self.plant.t_ns,

@@ -13,30 +13,36 @@ is dropped) and, in lockstep, exactly one dt after the previous one (a jump is d
 plant never skips a step, and following a forged jump would starve the controller).
 In realtime mode the subscription keeps only the newest tick (a node that fell behind
 answers the present instead of a backlog) and ticks may skip steps.
+
+A lifecycle node (:class:`redres_ros.lifecycle.ManagedNode`): configure builds the path
+and creates the topics; only an active node publishes references (the newest tick that
+came while inactive is answered on activate).
 """
 
 from __future__ import annotations
 
 from collections.abc import Sequence
+from typing import Any
 
 from builtin_interfaces.msg import Duration
-from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
 from redres_core import topics
+from redres_core.law import Reference
 from redres_core.model import robot_from_params
-from redres_core.params import NODE_TRAJ, check_lengths
+from redres_core.params import NODE_TRAJ, ParamValue, check_lengths
 from redres_core.sim import n_steps
 from redres_core.traj import trajectory_from_params
+from redres_core.wire import ReferenceTemplate
 from redres_ros.common import (
     LATEST_ONLY,
     OK,
+    RAW_PUBLISH,
     RELIABLE_ALL,
     WARN,
     DiagnosticsPublisher,
     Drops,
-    Stats,
     drop_values,
     f64,
     guard_time_source,
@@ -44,20 +50,24 @@ from redres_ros.common import (
     to_stamp,
     valid_stamp_ns,
 )
-from redres_ros.params import declare_schema_params, validate_update
+from redres_ros.lifecycle import ManagedNode
+from redres_ros.params import validate_update
 
 #: drop reasons of ``/clock`` (``clock_bad_stamp``: refused for the ROS time source)
 CLOCK_DROPS = ("bad_stamp", "off_grid", "after_end", "duplicate", "backwards", "jump",
                "not_started", "clock_bad_stamp")
 
 
-class TrajNode(Node):
-    """The reference generator as a ROS node (see the module docstring)."""
+class TrajNode(ManagedNode):
+    """The reference generator as a ROS lifecycle node (see the module docstring)."""
 
-    def __init__(self) -> None:
-        super().__init__(NODE_TRAJ)
-        self.stats = Stats(NODE_TRAJ)
-        p = declare_schema_params(self, NODE_TRAJ)
+    def __init__(self, **node_kwargs: Any) -> None:
+        super().__init__(NODE_TRAJ, **node_kwargs)
+        self.drop = Drops(self, self.stats, CLOCK_DROPS)
+        self.add_on_set_parameters_callback(lambda ps: validate_update(ps, node=self))
+
+    def configure(self, p: dict[str, ParamValue]) -> None:
+        """The path and timing law from the parameters, the topics."""
         robot = robot_from_params(p)
         check_lengths(p, nq=robot.nq, nv=robot.nv, ntask=robot.ntask, node=self.get_name())
         self.trajectory = trajectory_from_params(p, robot)
@@ -67,9 +77,10 @@ class TrajNode(Node):
         self.axes = list(topics.TASK_AXES_NAMES)
         self.last_sent_ns: int | None = None
         self.last_clock_ns: int | None = None
-        self.drop = Drops(self, self.stats, CLOCK_DROPS)
-        self.add_on_set_parameters_callback(lambda ps: validate_update(ps, node=self))
+        #: the newest /clock that came while inactive: answered on activate
+        self.held: Clock | None = None
         self.pub = self.create_publisher(JointTrajectory, topics.REFERENCE, RELIABLE_ALL)
+        self.template = ReferenceTemplate(self.axes)
         # realtime: only the newest tick matters (a backlog would feed the controller
         # references for states long gone); lockstep: every tick, in order
         self.create_subscription(Clock, topics.CLOCK, self._on_clock,
@@ -77,12 +88,20 @@ class TrajNode(Node):
         guard_time_source(self, self.drop)
         self.diagnostics = DiagnosticsPublisher(self, self.stats, self._report,
                                                 lambda: self.last_clock_ns or 0)
-        self.get_logger().info(f"trajectory ready: {p['path']} path over {p['duration']} s")
+        self.get_logger().info(f"trajectory configured: {p['path']} path over "
+                               f"{p['duration']} s")
+
+    def activate(self) -> None:
+        """Publish references from now on, first for the tick that came while inactive."""
+        if self.held is not None:
+            msg, self.held = self.held, None
+            self._on_clock(msg)
 
     # --- diagnostics ----------------------------------------------------------------------
-    def on_shutdown(self) -> None:
+    def on_signal(self) -> None:
         """Stopped by a signal: the final report (totals) on /diagnostics."""
-        self.diagnostics.publish()
+        if self.configured:
+            self.diagnostics.publish()
 
     def _report(self) -> tuple[bytes, str, dict[str, object]]:
         new = self.drop.since_report()
@@ -95,6 +114,8 @@ class TrajNode(Node):
         if new:
             detail = ", ".join(f"{k}: {v}" for k, v in sorted(new.items()))
             return WARN, f"dropped {sum(new.values())} bad /clock message(s) ({detail})", values
+        if not self.active:
+            return OK, "inactive", values
         if self.last_clock_ns is None:
             return OK, "waiting for /clock", values
         if self.last_clock_ns >= self.t_end_ns:
@@ -122,6 +143,9 @@ class TrajNode(Node):
         return None
 
     def _on_clock(self, msg: Clock) -> None:
+        if not self.active:
+            self.held = msg       # lockstep: the plant waits for this step's answer
+            return
         t_ns = valid_stamp_ns(msg.clock)
         why = self._check_clock(t_ns)
         if why is not None:
@@ -140,6 +164,16 @@ class TrajNode(Node):
         if self.last_sent_ns is not None and t_ns <= self.last_sent_ns:
             return
         ref = self.trajectory.sample(topics.ns_to_s(t_ns))
+        if RAW_PUBLISH:
+            self.pub.publish(self.template.encode(t_ns, ref.rd, ref.rd_dot, ref.rd_ddot,
+                                                  ref.s, ref.sdot))
+        else:
+            self.pub.publish(self._message(t_ns, ref))
+        self.last_sent_ns = t_ns
+        self.stats.published[topics.REFERENCE] += 1
+
+    def _message(self, t_ns: int, ref: Reference) -> JointTrajectory:
+        """The rclpy message of a sample (what :attr:`template` encodes)."""
         msg = JointTrajectory()
         msg.header.stamp = to_stamp(t_ns)
         msg.joint_names = self.axes
@@ -151,9 +185,7 @@ class TrajNode(Node):
         sec, nanosec = divmod(t_ns, 1_000_000_000)
         point.time_from_start = Duration(sec=sec, nanosec=nanosec)
         msg.points = [point]
-        self.pub.publish(msg)
-        self.last_sent_ns = t_ns
-        self.stats.published[topics.REFERENCE] += 1
+        return msg
 
 
 def main(args: Sequence[str] | None = None) -> None:

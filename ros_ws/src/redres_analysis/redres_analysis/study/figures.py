@@ -124,7 +124,7 @@ def single_figure_plan(specs: Sequence[RunSpec], params: Sequence[Mapping[str, A
 
 def _render_overlay(task: Mapping[str, Any]) -> tuple[str, str | None]:
     from redres_analysis import plots
-    from redres_analysis.analysis import series_from_bag
+    from redres_analysis.series import series_from_bag
     from redres_bag import read_bag
 
     try:
@@ -141,7 +141,7 @@ def render_overlays(rows: Sequence[Mapping[str, Any]], out_dir: Path, *, jobs: i
                     ) -> tuple[dict[str, str], list[str]]:
     """Draw the overlay figures from the bags; ``(stem -> file name, errors)``."""
     t = Table(rows)
-    tasks = []
+    tasks: list[dict[str, Any]] = []
     for group in figure_groups():
         for stem, kind, members in group.overlays:
             runs = []
@@ -152,7 +152,8 @@ def render_overlays(rows: Sequence[Mapping[str, Any]], out_dir: Path, *, jobs: i
             if len(runs) >= 2:
                 tasks.append({"file": str(out_dir / "figures" / f"{stem}.png"),
                               "kind": kind, "runs": runs, "stem": stem})
-    made, errors = {}, []
+    made: dict[str, str] = {}
+    errors: list[str] = []
     if jobs > 1 and len(tasks) > 1:
         with ProcessPoolExecutor(max_workers=min(jobs, len(tasks))) as pool:
             results = list(pool.map(_render_overlay, tasks))

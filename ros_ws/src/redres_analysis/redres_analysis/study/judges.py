@@ -334,7 +334,8 @@ def _c_6a(t: Table) -> Any:
        "No damping, linear and circular paths, k in {−1, 0, 1, 2}: max|τ| with gravity "
        "above that without in every case, and every gravity run follows the path.")
 def _c_6b(t: Table) -> Any:
-    nums, used, higher, fol, total = [], [], 0, 0, 0
+    nums: list[tuple[str, Any, str]] = []
+    used, higher, fol, total = [], 0, 0, 0
     lower = []
     for sc in MOVING:
         for k in SEED_K:
@@ -478,6 +479,11 @@ def _c_6f_star(t: Table) -> Any:
     dis20 = float(rob.get("pinv_disagreement", math.nan))
     lit_err = [float(r.get("exact_error_finite", math.nan)) for r in lits]
     lit_err_min = min((e for e in lit_err if not math.isnan(e)), default=math.nan)
+    # a literal run breaks down where the same states' 60-digit law is finite: a
+    # non-finite torque (exact_error inf), or finite torques far from the law
+    lit_nonfinite = [r for r in lits if float(r.get("exact_error", math.nan)) == math.inf]
+    lit_broken = [r for r in lits if r in lit_nonfinite
+                  or float(r.get("exact_error_finite", math.nan)) >= 0.1]
     robs20 = [r for r in t.rows if r["pinv"] == "robust" and float(r["k"]) == 20.0
               and not math.isnan(float(r.get("exact_error", math.nan)))]
     rob_err_max = max((float(r["exact_error"]) for r in robs20), default=math.nan)
@@ -493,12 +499,14 @@ def _c_6f_star(t: Table) -> Any:
             ("literal/robust disagreement, robust k=20 (linear, no gravity)", dis20, ""),
             ("robust k=20 (linear, no gravity): max task error", rob["max_task_error"], "m"),
             (f"smallest error of a literal k=20 run's finite torques vs the {EXACT_DPS}-digit "
-             "law", lit_err_min, ""),
+             "law (none: every sampled torque non-finite)", lit_err_min, ""),
+            ("literal k=20 runs with a non-finite torque", f"{len(lit_nonfinite)}/{len(lits)}",
+             ""),
             (f"largest error of a robust k=20 run's torques vs the {EXACT_DPS}-digit law "
              f"({len(robs20)} runs)", rob_err_max, "")]
     ok = (len(fast) == len(lits) and min_cond0 >= 1e3 / EPS and bool(low)
           and worst_low <= AGREE_TOL and dis20 >= 1.0
-          and lit_err_min >= 0.1 and bool(robs20) and rob_err_max <= EXACT_TOL)
+          and len(lit_broken) == len(lits) and bool(robs20) and rob_err_max <= EXACT_TOL)
     return ok, nums, ("the literal evaluation breaks down within milliseconds while the "
                       "same law evaluated robustly follows the path; for k ≤ 2 both "
                       "evaluations agree" if ok else

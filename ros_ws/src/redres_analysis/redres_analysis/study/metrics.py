@@ -15,8 +15,8 @@ r"""Per-run metrics beyond :func:`redres_analysis.analysis.metrics` (all from th
   last three) of ||tau - tau_exact|| / max(||tau_exact||, 1 N m), the run's own torques
   against the law with J# evaluated in 60-digit arithmetic (mpmath) on the same state
   (:func:`exact_torque_error`), inf if a sampled torque is not finite;
-  ``exact_error_finite`` the same over the finite ones. It tells whether a k = 20 run's
-  behaviour is the law's or floating point's;
+  ``exact_error_finite`` the same over the finite ones (NaN if none). It tells whether a
+  k = 20 run's behaviour is the law's or floating point's;
 * ``cond0``, ``min_cond``: cond(J M^(k-2) J^T) at t = 0 and its minimum over the run.
 """
 
@@ -156,8 +156,8 @@ def exact_torque_error(params: Mapping[str, Any], q: np.ndarray, v: np.ndarray,
     commanded. Rows: ``samples`` evenly spaced plus the last three.
 
     Returns:
-        (the max over the rows with a finite torque, whether a sampled row had a
-        non-finite torque); (NaN, False) without mpmath.
+        (the max over the sampled rows with a finite torque, NaN if there is none;
+        whether a sampled row had a non-finite torque); (NaN, False) without mpmath.
     """
     from redres_core import exact
     from redres_core.law import LawConfig
@@ -170,7 +170,7 @@ def exact_torque_error(params: Mapping[str, Any], q: np.ndarray, v: np.ndarray,
         return math.nan, False
     rows = sorted(set(np.linspace(0, n - 1, min(samples, n)).round().astype(int).tolist())
                   | set(range(max(n - 3, 0), n)))
-    worst, nonfinite = 0.0, False
+    worst, nonfinite = math.nan, False
     try:
         ctx = exact.context(dps)
     except ImportError:  # pragma: no cover - mpmath is a dependency of redres_analysis
@@ -194,13 +194,13 @@ def exact_torque_error(params: Mapping[str, Any], q: np.ndarray, v: np.ndarray,
         tau_exact = exact.law_torque(Mm, Jm, Js, exact.matrix(ctx, b), exact.matrix(ctx, y))
         ex = np.array([float(x) for x in tau_exact])
         d = float(np.linalg.norm(tau[i] - ex) / max(float(np.linalg.norm(ex)), 1.0))
-        worst = max(worst, d)
+        worst = d if math.isnan(worst) else max(worst, d)
     return worst, nonfinite
 
 
 def run_metrics(series: Any, *, rd_dot: np.ndarray | None = None,
                 rd_ddot: np.ndarray | None = None) -> dict[str, Any]:
-    """The study's metrics of one run (a :class:`redres_analysis.analysis.RunSeries`).
+    """The study's metrics of one run (a :class:`redres_analysis.series.RunSeries`).
 
     :func:`redres_analysis.analysis.metrics` plus the extras of the module docstring;
     ``pinv_disagreement`` needs the reference's derivatives (NaN without them).
@@ -247,7 +247,7 @@ def run_metrics(series: Any, *, rd_dot: np.ndarray | None = None,
     if rd_dot is not None and rd_ddot is not None and n:
         out["pinv_disagreement"] = literal_disagreement(series.params, series.q, series.v,
                                                         series.rd, rd_dot, rd_ddot)
-        if math.isfinite(out["max_cond"]) and out["max_cond"] > 1.0 / EPS:
+        if out["max_cond"] > 1.0 / EPS:          # inf too (a singular G); NaN: unknown
             worst, nonfinite = exact_torque_error(series.params, series.q, series.v,
                                                   series.rd, rd_dot, rd_ddot, series.tau)
             out["exact_error_finite"] = worst

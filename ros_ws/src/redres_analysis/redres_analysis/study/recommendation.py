@@ -51,8 +51,8 @@ def recommend_k(rows: Iterable[Mapping[str, Any]]) -> tuple[list[KScore], str]:
     ranks, _ = _rank_cells(t, ks, cells)
     scores = []
     for k in ks:
-        rws = [t.find(*c, k) for c in cells]
-        best = {c: min(_peak(t.find(*c, kk)) for kk in ks) for c in cells}
+        rws = t.need(*((*c, k) for c in cells))           # every one is there (cells)
+        best = {c: min(_peak(r) for r in t.need(*((*c, kk) for kk in ks))) for c in cells}
         logs = [math.log(max(_peak(r), 1e-12) / max(best[c], 1e-12))
                 for c, r in zip(cells, rws)]
         fails = [f"{c[0]} g={'on' if c[1] else 'off'} d={'on' if c[2] else 'off'}"

@@ -14,18 +14,28 @@ import os
 import subprocess
 import sys
 import time
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
 from pathlib import Path
-from typing import Any, TextIO
+from typing import TYPE_CHECKING, Any, TextIO
 
 import numpy as np
 
 from redres_core.errors import RedresError
+from redres_core.params import ParamValue, load_scenario, param_float
 
 from .figures import _render_single
 from .grid import RunSpec
 from .metrics import run_metrics
+
+if TYPE_CHECKING:
+    from redres_analysis.series import RunSeries
+    from redres_bag import BagData
+
+#: what a worker runs inside :func:`_run_task`: ``(spec, params, bag, row, label) ->
+#: (series, rd_dot, rd_ddot)`` (the reference's derivatives, None if unknown)
+_Run = Callable[[RunSpec, dict[str, ParamValue], Path, dict[str, Any], str],
+                "tuple[RunSeries, np.ndarray | None, np.ndarray | None]"]
 
 
 def _row_base(spec: RunSpec, params: Mapping[str, Any], bag: Path, out_dir: Path
@@ -42,17 +52,14 @@ def _row_base(spec: RunSpec, params: Mapping[str, Any], bag: Path, out_dir: Path
     return row
 
 
-def run_headless_task(task: Mapping[str, Any]) -> dict[str, Any]:
-    """Worker: run one spec headless, write its bag, metrics and single-run figures.
+def _run_task(task: Mapping[str, Any], source: str, run: _Run) -> dict[str, Any]:
+    """The frame of both workers: the spec's row and scenario, ``run`` (which records the
+    bag, adds its own columns to the row and returns the series with the reference's
+    derivatives), then the metrics and single-run figures; ``run_s`` [s] the wall time.
 
-    ``task``: ``spec`` (RunSpec), ``out`` (study folder), ``figures`` (kinds to draw).
-    Returns the run's row; an ``error`` key (one line) if it could not be done.
+    ``task``: ``spec`` (RunSpec), ``out`` (study folder), ``figures`` (kinds to draw),
+    ``label``. A run that could not be done gets an ``error`` key (one line).
     """
-    from redres_analysis.analysis import series_from_run
-    from redres_bag.headless import write_sim_bag
-    from redres_core.params import load_scenario
-    from redres_core.sim import run_headless
-
     spec: RunSpec = task["spec"]
     out_dir = Path(task["out"])
     bag = out_dir / "bags" / spec.id
@@ -61,19 +68,39 @@ def run_headless_task(task: Mapping[str, Any]) -> dict[str, Any]:
     try:
         params = load_scenario(spec.scenario_file, spec.overrides())
         row = _row_base(spec, params, bag, out_dir)
-        run = run_headless(params)
-        row["sim_s"] = run.wall_s
-        write_sim_bag(run, bag, scenario=spec.scenario)
-        series = series_from_run(run, label=task.get("label") or spec.id)
-        series.scenario = spec.scenario
-        row.update(run_metrics(series, rd_dot=run.rd_dot, rd_ddot=run.rd_ddot))
-        row["source"] = "sim"
+        series, rd_dot, rd_ddot = run(spec, params, bag, row, task.get("label") or spec.id)
+        row.update(run_metrics(series, rd_dot=rd_dot, rd_ddot=rd_ddot))
+        row["source"] = source
         row["figures"] = _render_single(series, task.get("figures", ()),
                                         out_dir / "figures", spec.id)
+    except subprocess.TimeoutExpired as err:
+        row["error"] = f"redres launch timed out after {err.timeout:.0f} s"
     except Exception as err:  # noqa: BLE001 - one failed run must not stop the study
         row["error"] = f"{type(err).__name__}: {err}".splitlines()[0]
     row["run_s"] = time.perf_counter() - start
     return row
+
+
+def run_headless_task(task: Mapping[str, Any]) -> dict[str, Any]:
+    """Worker: run one spec headless, write its bag, metrics and single-run figures.
+
+    ``task``: ``spec`` (RunSpec), ``out`` (study folder), ``figures`` (kinds to draw).
+    Returns the run's row; an ``error`` key (one line) if it could not be done.
+    """
+    from redres_analysis.series import series_from_run
+    from redres_bag.headless import write_sim_bag
+    from redres_core.sim import run_headless
+
+    def run(spec: RunSpec, params: dict[str, ParamValue], bag: Path, row: dict[str, Any],
+            label: str) -> tuple[RunSeries, np.ndarray | None, np.ndarray | None]:
+        sim = run_headless(params)
+        row["sim_s"] = sim.wall_s
+        write_sim_bag(sim, bag, scenario=spec.scenario)
+        series = series_from_run(sim, label=label)
+        series.scenario = spec.scenario
+        return series, sim.rd_dot, sim.rd_ddot
+
+    return _run_task(task, "sim", run)
 
 
 def _last_json_line(text: str) -> dict[str, Any] | None:
@@ -89,7 +116,8 @@ def _last_json_line(text: str) -> dict[str, Any] | None:
     return None
 
 
-def _bag_reference_derivatives(data: Any, t_ns: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def _bag_reference_derivatives(data: BagData, t_ns: np.ndarray
+                               ) -> tuple[np.ndarray, np.ndarray]:
     ref = data.reference
     rd_dot = np.full((t_ns.size, 2), np.nan)
     rd_ddot = np.full((t_ns.size, 2), np.nan)
@@ -113,25 +141,19 @@ def run_ros_task(task: Mapping[str, Any]) -> dict[str, Any]:
     """Run one spec through ``redres launch SCENARIO -p ... --out BAG --json``.
 
     The bag the launcher recorded is then read back and measured like a headless one.
+    ``task["timeout"]`` [s] bounds the launch (default 120 s + 40 (duration + settle)).
     """
-    from redres_analysis.analysis import series_from_bag
+    from redres_analysis.series import series_from_bag
     from redres_bag import read_bag
-    from redres_core.params import load_scenario
 
-    spec: RunSpec = task["spec"]
-    out_dir = Path(task["out"])
-    bag = out_dir / "bags" / spec.id
-    start = time.perf_counter()
-    row: dict[str, Any] = {"id": spec.id, "scenario": spec.scenario, "variant": spec.variant}
-    try:
-        params = load_scenario(spec.scenario_file, spec.overrides())
-        row = _row_base(spec, params, bag, out_dir)
+    def run(spec: RunSpec, params: dict[str, ParamValue], bag: Path, row: dict[str, Any],
+            label: str) -> tuple[RunSeries, np.ndarray | None, np.ndarray | None]:
         cmd = [*launch_command(), "launch", str(spec.scenario_file)]
         for override in spec.overrides():
             cmd += ["-p", override]
         cmd += ["--out", str(bag), "--json"]
-        timeout = task.get("timeout") or (120.0 + 40.0 * (float(params["duration"])
-                                                          + float(params["settle"])))
+        timeout = task.get("timeout") or (120.0 + 40.0 * (param_float(params, "duration")
+                                                          + param_float(params, "settle")))
         env = dict(os.environ)
         env.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
         proc = subprocess.run(cmd, capture_output=True, text=True, timeout=timeout,
@@ -140,22 +162,15 @@ def run_ros_task(task: Mapping[str, Any]) -> dict[str, Any]:
         if proc.returncode != 0 or summary is None:
             err_lines = [ln for ln in proc.stderr.splitlines() if ln.strip()]
             raise RedresError(f"redres launch exited {proc.returncode}: "
-                                   f"{err_lines[-1] if err_lines else 'no output'}")
+                              f"{err_lines[-1] if err_lines else 'no output'}")
         row["sim_s"] = float(summary.get("wall_s") or math.nan)
         row["steps_per_s"] = summary.get("steps_per_s")
         data = read_bag(bag)
-        series = series_from_bag(data, label=task.get("label") or spec.id)
-        rd_dot, rd_ddot = _bag_reference_derivatives(data, series.t_ns)
-        row.update(run_metrics(series, rd_dot=rd_dot, rd_ddot=rd_ddot))
-        row["source"] = "launch"
-        row["figures"] = _render_single(series, task.get("figures", ()),
-                                        out_dir / "figures", spec.id)
-    except subprocess.TimeoutExpired:
-        row["error"] = f"redres launch timed out after {timeout:.0f} s"
-    except Exception as err:  # noqa: BLE001
-        row["error"] = f"{type(err).__name__}: {err}".splitlines()[0]
-    row["run_s"] = time.perf_counter() - start
-    return row
+        series = series_from_bag(data, label=label)
+        rd_dot, rd_ddot = _bag_reference_derivatives(data, series.stamps_ns)
+        return series, rd_dot, rd_ddot
+
+    return _run_task(task, "launch", run)
 
 
 class Progress:
