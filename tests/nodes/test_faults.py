@@ -294,11 +294,12 @@ def test_disk_full_mid_run_then_repair(tmp_path):
             launch = procs.start("launch", _launch_cmd(bag, "duration:=30.0"), _env())
             _wait_running(launch, bag)
             filler = small / "filler"
-            with open(filler, "wb") as fh:     # take every free byte
+            # take every free byte; unbuffered, so that closing the file cannot raise
+            # ENOSPC again for a last buffered block (the open/close is not suppressed)
+            with open(filler, "wb", buffering=0) as fh:
                 with contextlib.suppress(OSError):
                     while True:
                         fh.write(b"\0" * 65536)
-                        fh.flush()
             rc = launch.wait(60)
         err = launch.stderr()
         assert rc == 1, launch.logs()
