@@ -37,8 +37,8 @@ PROJECT_PY=$ROOT/.venv/bin/python
 # (paths under tests/; the copy keeps the folders, so the files' parents[2] is the work dir)
 CORE_TESTS=(core/test_law.py core/test_model.py core/test_integrator.py core/test_traj.py
             core/test_params.py core/test_first_step.py core/test_core_mutants.py
-            core/test_metrics.py core/test_seed_claims.py core/test_verdict.py
-            cli/test_cli_sim.py)
+            core/test_core_mutants2.py core/test_metrics.py core/test_seed_claims.py
+            core/test_verdict.py cli/test_cli_sim.py)
 
 rev="" jobs=2 resume="" report_only=""
 names=()
