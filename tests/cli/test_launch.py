@@ -142,6 +142,21 @@ def test_launch_short_run(tmp_path):
           f"{summary['steps_per_s']:.0f} steps/s")
 
 
+#: the k-swap runs' simulated length [s]: long enough that `redres param set` (mostly
+#: discovery: up to ~10 s on the loaded 2-core machine) lands before the run's last step
+SWAP_RUN_S = 8.0
+
+
+def swap_missed(data: object) -> str:
+    """Why a bag shows no k change: the change's stamp against the run's last step (a
+    change accepted after the last step applies to no step)."""
+    events = [e for e in data.parameter_events  # type: ignore[attr-defined]
+              if e[1] == "/redres_controller"]
+    last = int(data.torque.t_ns[-1]) if len(data.torque) else -1  # type: ignore[attr-defined]
+    return (f"no k change in the bag: parameter events {events}, last step at {last} ns "
+            "(a set after the last step applies to none: lengthen SWAP_RUN_S)")
+
+
 def test_swap_k_mid_run(tmp_path):
     import dataclasses
 
@@ -151,7 +166,7 @@ def test_swap_k_mid_run(tmp_path):
 
     bag = tmp_path / "bag"
     with Procs(tmp_path / "logs", grace=10) as procs:
-        launch = procs.start("launch", _launch_cmd(bag, "duration:=4.0"), _env())
+        launch = procs.start("launch", _launch_cmd(bag, f"duration:={SWAP_RUN_S}"), _env())
         dom = _domain_of(launch)
         _wait_recording(bag, launch)
         env = ros_env(dom)
@@ -170,15 +185,14 @@ def test_swap_k_mid_run(tmp_path):
         # a refused value is bad input: ExitCode.USAGE (issue 8 part 5)
         assert bad_p.returncode == 2 and "Setting parameter failed" in bad_err, bad_err
         assert ok.returncode == 0 and "Set parameter successful" in ok.stdout, ok
-        assert launch.poll() is None, "run ended before the swap; lengthen duration"
         assert launch.wait(240) == 0, launch.logs()
     summary = _json(launch.stdout())
-    assert summary["steps"] == 4000
+    assert summary["steps"] == int(SWAP_RUN_S * 1000)
 
     data = bagio.read_bag(bag)
     k = data.controller_state.column("k")
     changes = np.flatnonzero(np.diff(k))
-    assert changes.size == 1, np.unique(k)
+    assert changes.size == 1, swap_missed(data)
     j = int(changes[0]) + 1
     assert k[0] == 2.0 and k[-1] == 1.0 and 0 < j < len(k) - 1
     events = [e for e in data.parameter_events if e[1] == "/redres_controller"]
@@ -187,7 +201,7 @@ def test_swap_k_mid_run(tmp_path):
     assert 0 <= events[0][0] <= int(data.torque.t_ns[j]), (events, j)
 
     # recompute the law offline on the bag's rows: q, v of the torque message, reference
-    params = load_scenario(SCENARIO, ["duration:=4.0"])
+    params = load_scenario(SCENARIO, [f"duration:={SWAP_RUN_S}"])
     robot, _, cfg = build(params)
     tq, ref = data.torque, data.reference
     ref_index = {int(t): i for i, t in enumerate(ref.t_ns)}

@@ -29,6 +29,7 @@ import rosutil
 from rosutil import BIN, Procs, ros_env, wait_until
 from test_launch import (
     SCENARIO,
+    SWAP_RUN_S,
     _domain_of,
     _env,
     _environ,
@@ -36,6 +37,7 @@ from test_launch import (
     _launch_cmd,
     _redres,
     _wait_recording,
+    swap_missed,
 )
 
 import redres_bag as bagio
@@ -104,22 +106,21 @@ def test_composed_run_equals_sim_and_its_counts_check_out(tmp_path):
 
 def test_composed_k_swap_mid_run(tmp_path):
     bag = tmp_path / "bag"
-    overrides = ["duration:=4.0"]
+    overrides = [f"duration:={SWAP_RUN_S}"]
     with Procs(tmp_path / "logs", grace=20) as procs:
         launch = procs.start("launch", _launch_cmd(bag, *overrides, extra=COMPOSED), _env())
         dom = _domain_of(launch)
         _wait_recording(bag, launch)
         ok = _redres(ros_env(dom), "param", "set", "/redres_controller", "k", "1.0")
         assert ok.returncode == 0 and "Set parameter successful" in ok.stdout, ok
-        assert launch.poll() is None, "run ended before the swap; lengthen duration"
         assert launch.wait(240) == 0, launch.logs()
     summary = _json(launch.stdout())
-    assert (summary["graph"], summary["steps"]) == ("composed", 4000)
+    assert (summary["graph"], summary["steps"]) == ("composed", int(SWAP_RUN_S * 1000))
 
     data = bagio.read_bag(bag)
     k = data.controller_state.column("k")
     changes = np.flatnonzero(np.diff(k))
-    assert changes.size == 1, np.unique(k)
+    assert changes.size == 1, swap_missed(data)
     j = int(changes[0]) + 1
     assert k[0] == 2.0 and k[-1] == 1.0 and 0 < j < len(k) - 1
     events = [e for e in data.parameter_events if e[1] == "/redres_controller"]
